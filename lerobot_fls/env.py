@@ -1,0 +1,211 @@
+"""Gymnasium env ``lerobot_fls/PegTransfer-v0``: FLS peg transfer with two port-constrained forceps.
+
+Action ``u`` (8,) float32, board frame (see ``lerobot_fls.layout``): forceps-tip target xyz of the left
+arm (m), of the right arm (m), then jaw left, jaw right in [0, 1] (>= 0.5 closes the jaws, as in the
+paper). Each step holds the command for 0.1 s (10 Hz): the port IK turns the tip targets into joint
+targets, the physics runs 50 steps of 2 ms with the joint targets ramped across the period (updated
+every 10 ms) and the ramp velocity fed forward.
+
+Observation: ``pixels: {"endoscope": (H, W, 3) uint8}`` and ``agent_pos`` (8,) float32, the current u:
+measured tip positions (m) and the commanded jaw states h in {0, 1}. With
+``obs_type="pixels_agent_pos_environment_state"`` also ``environment_state`` (7,) float64, the ring pose
+(position in m, quaternion w x y z).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from lerobot_fls.errors import ActionError
+from lerobot_fls.layout import ARMS, BoardLayout
+from lerobot_fls.physics import JAW_CLOSED_M, JAW_OPEN_M, FLSPhysics
+from lerobot_fls.port_ik import PortIK
+from lerobot_fls.task import PLACED, StageTracker
+
+CONTROL_PERIOD_S = 0.1
+SUBSTEPS_PER_TARGET = 5  # physics steps between updates of the ramped joint targets (10 ms)
+OBS_TYPES = ("pixels_agent_pos", "pixels_agent_pos_environment_state")
+# Tip workspace in the board frame (m): the board's area up to 9 cm above it.
+TIP_LOW_M = np.array([-0.085, -0.065, 0.0], dtype=np.float32)
+TIP_HIGH_M = np.array([0.085, 0.065, 0.09], dtype=np.float32)
+SETTLE_S = 0.2
+RING_XY_JITTER_M = 0.0004
+RING_YAW_JITTER_RAD = np.deg2rad(5.0)
+
+
+def ring_yaw_facing(layout: BoardLayout, peg_xy_m: np.ndarray, side: str = "right") -> float:
+    """Ring yaw (rad) that points lug 0 from ``peg_xy_m`` towards arm ``side``'s port, in the board plane."""
+    port = np.asarray(layout.arm(side).port_m[:2])
+    direction = port - peg_xy_m
+    return float(np.arctan2(direction[1], direction[0]))
+
+
+class PegTransferEnv(gym.Env):
+    """FLS peg transfer: move the ring from a source peg, hand it over, and insert it on the target peg.
+
+    ``obs_type``: one of ``OBS_TYPES``. ``image_width`` x ``image_height``: endoscope image (pixels).
+    ``render_width`` x ``render_height``: overview camera returned by ``render()``.
+    ``layout``: board geometry (the paper's simplified board by default).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, obs_type: str = "pixels_agent_pos", render_mode: str | None = "rgb_array",
+                 image_width: int = 128, image_height: int = 96, render_width: int = 320,
+                 render_height: int = 240, layout: BoardLayout | None = None) -> None:
+        if obs_type not in OBS_TYPES:
+            raise ValueError(f"unknown obs_type {obs_type!r}; valid values are {OBS_TYPES}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"unknown render_mode {render_mode!r}; the only render mode is 'rgb_array'")
+        self.obs_type = obs_type
+        self.render_mode = render_mode
+        self.image_size = (image_width, image_height)
+        self.render_size = (render_width, render_height)
+        self.layout = layout or BoardLayout.simplified()
+        self.physics = FLSPhysics(self.layout, self.image_size, self.render_size)
+        self.n_substeps = int(round(CONTROL_PERIOD_S / self.physics.model.opt.timestep))
+        self.ik = {s: PortIK(m.base_pos_m, m.base_yaw_rad, m.port_m)
+                   for s in ARMS for m in [self.layout.arm(s)]}
+        self.home_q = {s: self.ik[s].home(np.array(self.layout.arm(s).home_q_seed_rad),
+                                          np.array(self.layout.arm(s).home_tip_m)).q for s in ARMS}
+        self.tracker = StageTracker(self.layout)
+        self._renderers: dict[str, mujoco.Renderer] = {}  # made lazily, in the process that renders
+        low = np.concatenate([TIP_LOW_M, TIP_LOW_M, [0.0, 0.0]]).astype(np.float32)
+        high = np.concatenate([TIP_HIGH_M, TIP_HIGH_M, [1.0, 1.0]]).astype(np.float32)
+        self.action_space = spaces.Box(low, high, dtype=np.float32)
+        obs = {
+            "pixels": spaces.Dict({"endoscope": spaces.Box(0, 255, (image_height, image_width, 3), np.uint8)}),
+            "agent_pos": spaces.Box(-np.inf, np.inf, (8,), np.float32),
+        }
+        if obs_type == "pixels_agent_pos_environment_state":
+            obs["environment_state"] = spaces.Box(-np.inf, np.inf, (7,), np.float64)
+        self.observation_space = spaces.Dict(obs)
+        self.source_peg = 0
+        self.jaw_closed = np.zeros(2, dtype=bool)
+        self.q_command = dict(self.home_q)
+        self.last_ik = {}
+
+    # --- gymnasium API ------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        n_source = len(self.layout.source_pegs_m)
+        source = options.get("source_peg")
+        if source is None:
+            source = int(self.np_random.integers(n_source))
+        peg_xy = self.layout.source_peg(source)  # raises LayoutError (a ValueError) naming the valid values
+        self.source_peg = int(source)
+        physics = self.physics
+        mujoco.mj_resetData(physics.model, physics.data)
+        for side in ARMS:
+            physics.data.qpos[physics.arm_qpos_adr[side]] = self.home_q[side]
+            physics.data.qpos[physics.jaw_qpos_adr[side]] = JAW_OPEN_M
+            self.ik[side].set_state(self.home_q[side])
+        radius = RING_XY_JITTER_M * np.sqrt(self.np_random.uniform())
+        angle = self.np_random.uniform(0.0, 2 * np.pi)
+        ring_xy = peg_xy + radius * np.array([np.cos(angle), np.sin(angle)])
+        yaw = ring_yaw_facing(self.layout, peg_xy) + self.np_random.uniform(-1, 1) * RING_YAW_JITTER_RAD
+        physics.set_ring_pose(np.array([*ring_xy, 0.5 * self.layout.ring.height_m + 1e-4]), yaw)
+        self.jaw_closed[:] = False
+        self.q_command = dict(self.home_q)
+        self.last_ik = {}
+        self._hold_command(int(round(SETTLE_S / physics.model.opt.timestep)))
+        self.tracker.reset()
+        return self._observation(), self._info()
+
+    def step(self, action):
+        u = np.asarray(action, dtype=np.float64)
+        if u.shape != self.action_space.shape:
+            raise ActionError(f"action must have shape {self.action_space.shape}, got {u.shape}")
+        if not np.all(np.isfinite(u)):
+            raise ActionError(f"action contains NaN or infinite values: {u.tolist()}")
+        u = np.clip(u, self.action_space.low, self.action_space.high)
+        q_start = dict(self.q_command)
+        for i, side in enumerate(ARMS):
+            self.last_ik[side] = self.ik[side].solve(u[3 * i:3 * i + 3])
+            self.q_command[side] = self.last_ik[side].q
+        self.jaw_closed = u[6:8] >= 0.5
+        self._ramp_command(q_start, self.q_command)
+        stage = self.tracker.update(self.physics)
+        terminated = stage == PLACED
+        return self._observation(), float(stage), terminated, False, self._info()
+
+    def render(self) -> np.ndarray:
+        """(render_height, render_width, 3) uint8 image of the overview camera."""
+        return self._render_camera("overview", self.render_size)
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+    # --- internals ----------------------------------------------------------------------------
+    def _apply_jaws(self) -> None:
+        d, p = self.physics.data, self.physics
+        for i, side in enumerate(ARMS):
+            d.ctrl[p.jaw_act[side]] = JAW_CLOSED_M if self.jaw_closed[i] else JAW_OPEN_M
+
+    def _hold_command(self, n_steps: int) -> None:
+        """Step the physics ``n_steps`` times holding the current joint and jaw commands."""
+        p = self.physics
+        for side in ARMS:
+            p.data.ctrl[p.arm_pos_act[side]] = self.q_command[side]
+            p.data.ctrl[p.arm_vel_act[side]] = 0.0
+        self._apply_jaws()
+        mujoco.mj_step(p.model, p.data, n_steps)
+
+    def _ramp_command(self, q_start: dict[str, np.ndarray], q_end: dict[str, np.ndarray]) -> None:
+        """One control period: joint targets ramp linearly from ``q_start`` to ``q_end`` (rad)."""
+        p = self.physics
+        d = p.data
+        velocity = {s: (q_end[s] - q_start[s]) / CONTROL_PERIOD_S for s in ARMS}
+        for side in ARMS:
+            d.ctrl[p.arm_vel_act[side]] = velocity[side]
+        self._apply_jaws()
+        n_chunks = self.n_substeps // SUBSTEPS_PER_TARGET
+        for k in range(1, n_chunks + 1):
+            fraction = k / n_chunks
+            for side in ARMS:
+                d.ctrl[p.arm_pos_act[side]] = q_start[side] + fraction * (q_end[side] - q_start[side])
+            mujoco.mj_step(p.model, d, SUBSTEPS_PER_TARGET)
+        for side in ARMS:
+            d.ctrl[p.arm_vel_act[side]] = 0.0
+
+    def _render_camera(self, camera: str, size: tuple[int, int]) -> np.ndarray:
+        renderer = self._renderers.get(camera)
+        if renderer is None:
+            renderer = mujoco.Renderer(self.physics.model, height=size[1], width=size[0])
+            self._renderers[camera] = renderer
+        renderer.update_scene(self.physics.data, camera=camera)
+        return renderer.render()
+
+    def agent_pos(self) -> np.ndarray:
+        """(8,) float32 current u: measured tip xyz left, right (m), commanded jaw states h left, right."""
+        tips = [self.physics.shaft(side).tip_m for side in ARMS]
+        return np.concatenate([*tips, self.jaw_closed.astype(float)]).astype(np.float32)
+
+    def _observation(self) -> dict[str, Any]:
+        obs: dict[str, Any] = {
+            "pixels": {"endoscope": self._render_camera("endoscope", self.image_size)},
+            "agent_pos": self.agent_pos(),
+        }
+        if self.obs_type == "pixels_agent_pos_environment_state":
+            obs["environment_state"] = self.physics.ring_pose()
+        return obs
+
+    def _info(self) -> dict[str, Any]:
+        p = self.physics
+        tip_error = [float(np.linalg.norm(p.shaft(s).tip_m - self.ik[s].tip_world())) for s in ARMS]
+        return {
+            "is_success": self.tracker.stage == PLACED,
+            "stage": self.tracker.stage,
+            "source_peg": self.source_peg,
+            "tip_error_m": np.array(tip_error),
+            "port_error_m": np.array([p.port_error_m(s) for s in ARMS]),
+            "ik_clamped": np.array([self.last_ik[s].clamped if s in self.last_ik else False for s in ARMS]),
+        }
