@@ -31,7 +31,7 @@ class RingGeometry:
     hole_apothem_m: float = 0.003
     wall_thickness_m: float = 0.002
     height_m: float = 0.008
-    lug_length_m: float = 0.005
+    lug_length_m: float = 0.006
     lug_thickness_m: float = 0.002
     density_kg_m3: float = 1200.0
 

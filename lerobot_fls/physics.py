@@ -24,7 +24,7 @@ ARM_TORQUE_LIMIT_NM = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 JAW_KP_N_M = 800.0
 JAW_KV_N_S_M = 5.0
 JAW_FORCE_LIMIT_N = 2.0
-JAW_OPEN_M = 0.0045  # half opening of the jaws (m): 9 mm between the jaw faces
+JAW_OPEN_M = 0.0035  # half opening of the jaws (m): 7 mm between the jaw faces
 JAW_CLOSED_M = -0.0012  # closing target past contact, so the grip force saturates at the limit
 # Collision bits: the left arm's links collide only with the right arm's links, and vice versa.
 CONTACT_BIT = 1
@@ -194,6 +194,10 @@ class FLSPhysics:
         self.data.qpos[adr:adr + 3] = pos_m
         self.data.qpos[adr + 3:adr + 7] = _yaw_quat(yaw_rad)
         self.data.qvel[self.ring_dof_adr:self.ring_dof_adr + 6] = 0.0
+
+    def ring_axis(self) -> np.ndarray:
+        """(3,) unit axis of the ring (its local z) in the world."""
+        return self.data.xmat[self.ring_body].reshape(3, 3)[:, 2].copy()
 
     def ring_lug_centres_m(self) -> np.ndarray:
         """(6, 3) world positions of the six lug centres, lug k at ring yaw + k * 60 deg."""

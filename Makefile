@@ -1,0 +1,45 @@
+# One-command entry points: `make demo`, `make test`. Override the interpreter with PYTHON=/path.
+
+VENV := .venv
+# Editable installs, in install order; extras in brackets. Add a folder here to install one more.
+DISTRIBUTIONS := .[test] envs
+PYPROJECTS := $(foreach d,$(DISTRIBUTIONS),$(firstword $(subst [, ,$(d)))/pyproject.toml)
+STAMP := $(VENV)/.installed
+RUN_ENV := MUJOCO_GL=egl HF_HUB_OFFLINE=1
+
+# The first candidate that actually runs as Python 3.12 (a pyenv shim may exist and still fail).
+is_python312 = $(if $(1),$(shell $(1) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' >/dev/null 2>&1 && echo $(1)))
+PYTHON_CANDIDATES = python3.12 $(sort $(wildcard $(HOME)/.pyenv/versions/3.12*/bin/python3.12))
+PYTHON ?= $(firstword $(foreach p,$(PYTHON_CANDIDATES),$(call is_python312,$(p))))
+
+.PHONY: setup test demo bench clean
+
+setup: $(STAMP)
+
+$(VENV)/bin/python:
+	@if [ -z "$(PYTHON)" ]; then \
+	  echo "error: Python 3.12 is required and none was found (tried: $(PYTHON_CANDIDATES))." >&2; \
+	  echo "       Pass one explicitly: make $(MAKECMDGOALS) PYTHON=/path/to/python3.12" >&2; exit 1; fi
+	@if [ -z "$(call is_python312,$(PYTHON))" ]; then \
+	  echo "error: PYTHON=$(PYTHON) does not run as Python 3.12, which is required." >&2; \
+	  echo "       Pass one explicitly: make $(MAKECMDGOALS) PYTHON=/path/to/python3.12" >&2; exit 1; fi
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP): $(VENV)/bin/python $(PYPROJECTS)
+	$(VENV)/bin/python -m pip install --upgrade pip
+	$(VENV)/bin/python -m pip install $(foreach d,$(DISTRIBUTIONS),-e '$(d)')
+	touch $@
+
+test: setup
+	$(RUN_ENV) $(VENV)/bin/python -m pytest -q
+
+demo: setup
+	$(RUN_ENV) $(VENV)/bin/fls demo --out outputs/demo
+
+bench: setup
+	$(RUN_ENV) $(VENV)/bin/python benchmarks/env_throughput.py
+
+clean:
+	rm -rf $(VENV) outputs build .pytest_cache .hypothesis
+	find . -name '__pycache__' -type d -prune -exec rm -rf {} +
+	find . -name '*.egg-info' -type d -prune -exec rm -rf {} +

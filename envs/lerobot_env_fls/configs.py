@@ -1,0 +1,108 @@
+"""``EnvConfig`` for ``--env.type=fls``: builds ``lerobot_fls/PegTransfer-v0`` through ``make_env``."""
+
+from dataclasses import dataclass, field
+
+# Imported for its side effect, the gym registration of lerobot_fls/PegTransfer-v0. make_env
+# imports `package_name` only in the calling process; AsyncVectorEnv workers (forkserver) start
+# fresh and unpickle this config, which imports this module and so registers the id there too.
+import lerobot_fls  # noqa: F401
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
+from lerobot_fls.env import CONTROL_PERIOD_S, OBS_TYPES
+
+CONTROL_RATE_HZ = round(1.0 / CONTROL_PERIOD_S)
+"""The env's fixed step rate; ``fps`` must match it (lerobot-eval times its videos with ``fps``)."""
+CAMERA = "endoscope"
+ACTION_DIM = 8
+"""Tip target xyz left, right (m, board frame), jaw left, right in [0, 1] (>= 0.5 closes)."""
+AGENT_POS_DIM = 8
+"""Measured tip xyz left, right (m, board frame), commanded jaw states left, right in {0, 1}."""
+ENVIRONMENT_STATE_DIM = 7
+"""Object pose: position xyz (m) and orientation quaternion wxyz."""
+
+
+@EnvConfig.register_subclass("fls")
+@dataclass
+class FLSEnvConfig(EnvConfig):
+    """FLS peg transfer with two port-constrained forceps, seen by an endoscope camera.
+
+    Observation ``pixels/endoscope`` (image_height, image_width, 3) uint8 -> ``observation.images.endoscope``,
+    ``agent_pos`` (8,) float32 -> ``observation.state``, and with
+    ``obs_type="pixels_agent_pos_environment_state"`` also ``environment_state`` (7,) ->
+    ``observation.environment_state``. Action (8,) float32, see ``ACTION_DIM``; ``agent_pos`` has the
+    same layout, see ``AGENT_POS_DIM``.
+    """
+
+    task: str | None = "PegTransfer-v0"
+    """Gym id inside the ``lerobot_fls`` namespace."""
+    fps: int = CONTROL_RATE_HZ
+    """Control rate (Hz): one env step is 0.1 s of simulated time; fixed by the env."""
+    episode_length: int = 300
+    """Steps before the episode is truncated (30 s at 10 Hz)."""
+    obs_type: str = "pixels_agent_pos"
+    """``pixels_agent_pos``, or ``pixels_agent_pos_environment_state`` which adds the object pose (7,)
+    as ``environment_state``."""
+    render_mode: str = "rgb_array"
+    """``render()`` returns the overview camera as (render_height, render_width, 3) uint8."""
+    image_width: int = 128
+    """Endoscope image width (px)."""
+    image_height: int = 96
+    """Endoscope image height (px)."""
+    render_width: int = 320
+    """Overview camera width (px), used for eval videos."""
+    render_height: int = 240
+    """Overview camera height (px)."""
+    features: dict[str, PolicyFeature] = field(
+        default_factory=lambda: {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(AGENT_POS_DIM,)),
+        }
+    )
+    """Env-side features keyed by raw observation name; the camera (and env state) are added in
+    ``__post_init__`` so their shapes follow the fields above."""
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {
+            ACTION: ACTION,
+            "agent_pos": OBS_STATE,
+            f"pixels/{CAMERA}": f"{OBS_IMAGES}.{CAMERA}",
+            "environment_state": OBS_ENV_STATE,
+        }
+    )
+    """Raw feature name -> LeRobot batch key, as ``preprocess_observation`` produces them."""
+
+    def __post_init__(self):
+        if self.obs_type not in OBS_TYPES:
+            raise ValueError(f"obs_type must be one of {OBS_TYPES}, got {self.obs_type!r}")
+        if self.fps != CONTROL_RATE_HZ:
+            raise ValueError(f"fps is fixed by the env at {CONTROL_RATE_HZ} Hz, got {self.fps}")
+        for name in ("episode_length", "image_width", "image_height", "render_width", "render_height"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        self.features[f"pixels/{CAMERA}"] = PolicyFeature(
+            type=FeatureType.VISUAL, shape=(self.image_height, self.image_width, 3)
+        )
+        if self.obs_type == "pixels_agent_pos_environment_state":
+            self.features["environment_state"] = PolicyFeature(
+                type=FeatureType.ENV, shape=(ENVIRONMENT_STATE_DIM,)
+            )
+        else:
+            self.features.pop("environment_state", None)
+
+    @property
+    def package_name(self) -> str:
+        """Module whose import registers the gym id."""
+        return "lerobot_fls"
+
+    @property
+    def gym_kwargs(self) -> dict:
+        """Keyword arguments for ``gym.make(self.gym_id, ...)``."""
+        return {
+            "obs_type": self.obs_type,
+            "render_mode": self.render_mode,
+            "image_width": self.image_width,
+            "image_height": self.image_height,
+            "render_width": self.render_width,
+            "render_height": self.render_height,
+            "max_episode_steps": self.episode_length,
+        }

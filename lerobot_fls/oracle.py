@@ -1,0 +1,173 @@
+"""Scripted expert for peg transfer, from privileged state (ring pose, lug positions).
+
+It runs a fixed sequence of phases: approach, lower, grasp, lift with the right forceps; carry the ring
+to the handover point; approach, lower and grasp with the left forceps; release and retract the right;
+carry the ring above the target peg, lower it onto the peg, release, retract. Tip commands move towards
+each phase's goal at a bounded speed; goals are recomputed every step from the ring's current pose, so
+the script corrects for slip and swing. Lugs are grasped across their thickness: the chosen lug is the
+one pointing most nearly at the forceps' port, so that the horizontal jaw axis lies across it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
+from lerobot_fls.layout import ARMS
+
+Vec3 = np.ndarray
+
+
+@dataclass(frozen=True)
+class OracleParams:
+    """Motion parameters of the scripted expert (SI units)."""
+
+    speed_m_s: float = 0.04  # tip speed while moving between goals
+    slow_speed_m_s: float = 0.015  # tip speed for the last centimetres into a grasp and onto the peg
+    reach_tolerance_m: float = 0.0005  # a goal is reached within this distance
+    pregrasp_backoff_m: float = 0.015  # approach along the shaft from this far back
+    # Jaw tips at the lug's lower inner part, so the jaws cover the lug along the slanted shaft while the
+    # tips stay clear of the ring wall and of the board: offsets from the lug centre in the ring frame.
+    tip_from_lug_radial_m: float = -0.0015  # along the lug, outwards
+    tip_from_lug_up_m: float = -0.0015  # along the ring axis
+    carry_height_m: float = 0.045  # ring centre height while carried
+    handover_xy_m: tuple[float, float] = (0.0, 0.0)  # ring centre at the handover
+    above_peg_clearance_m: float = 0.006  # ring bottom above the target peg's top before lowering
+    release_bottom_m: float = 0.010  # ring bottom height when the jaws open over the target peg
+    grip_wait_steps: int = 4  # control steps to wait after closing or opening jaws
+
+
+@dataclass
+class _Phase:
+    name: str
+    goals: Callable[[], dict[str, Vec3]]  # tip goals of the arms that move in this phase
+    jaws: tuple[bool, bool]  # (left closed, right closed) during the phase
+    slow: bool = False
+    wait_steps: int = 0
+
+
+class ScriptedOracle:
+    """Solves ``PegTransferEnv`` from privileged state. ``act()`` returns the next action (8,) float32."""
+
+    def __init__(self, env: PegTransferEnv, params: OracleParams | None = None) -> None:
+        self.env = env
+        self.params = params or OracleParams()
+        self.phases = self._make_phases()
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new episode from the env's current (just reset) state."""
+        self.index = 0
+        self.waited = 0
+        self.command = {side: self.env.physics.shaft(side).tip_m.copy() for side in ARMS}
+        self.lug = {"left": None, "right": None}
+
+    @property
+    def phase(self) -> str:
+        return self.phases[self.index].name if self.index < len(self.phases) else "done"
+
+    # --- geometry from privileged state ------------------------------------------------------
+    def _ring_centre(self) -> Vec3:
+        return self.env.physics.ring_pose()[:3]
+
+    def _lug_facing_port(self, side: str) -> int:
+        centre = self._ring_centre()
+        lugs = self.env.physics.ring_lug_centres_m()
+        port = self.env.physics.port_m[side]
+        towards_port = (port - centre)[:2] / np.linalg.norm((port - centre)[:2])
+        radial = (lugs - centre)[:, :2]
+        radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+        return int(np.argmax(radial @ towards_port))
+
+    def _grasp_tip(self, side: str, backoff_m: float = 0.0) -> Vec3:
+        """Tip goal (3,) that puts the jaws across the chosen lug, backed off along the shaft by ``backoff_m``."""
+        p = self.params
+        if self.lug[side] is None:
+            self.lug[side] = self._lug_facing_port(side)
+        lug = self.env.physics.ring_lug_centres_m()[self.lug[side]]
+        ring_axis = self.env.physics.ring_axis()
+        radial = lug - self._ring_centre()
+        radial -= np.dot(radial, ring_axis) * ring_axis
+        radial /= np.linalg.norm(radial)
+        tip = lug + p.tip_from_lug_radial_m * radial + p.tip_from_lug_up_m * ring_axis
+        shaft = tip - self.env.physics.port_m[side]
+        shaft /= np.linalg.norm(shaft)
+        return tip - backoff_m * shaft
+
+    def _carry_tip(self, side: str, ring_goal_m: Vec3) -> Vec3:
+        """Tip goal that moves the held ring's centre to ``ring_goal_m`` (3,)."""
+        return self.env.physics.shaft(side).tip_m + (ring_goal_m - self._ring_centre())
+
+    def _retract_tip(self, side: str) -> Vec3:
+        state = self.env.physics.shaft(side)
+        return state.tip_m - self.params.pregrasp_backoff_m * state.axis
+
+    def _make_phases(self) -> list[_Phase]:
+        p, layout = self.params, self.env.layout
+        home = {side: np.array(layout.arm(side).home_tip_m) for side in ARMS}
+        handover = np.array([*p.handover_xy_m, p.carry_height_m])
+        ring_half_height = 0.5 * layout.ring.height_m
+        target = np.asarray(layout.target_peg_m)
+        above_target = np.array([*target, layout.peg.height_m + p.above_peg_clearance_m + ring_half_height])
+        onto_target = np.array([*target, p.release_bottom_m + ring_half_height])
+        retracted: dict[str, Vec3] = {}
+
+        def above_source() -> Vec3:
+            """Straight up the source peg's axis, so the ring does not jam on the peg."""
+            return np.array([*layout.source_peg(self.env.source_peg), p.carry_height_m])
+
+        def retract_once(side: str) -> Vec3:
+            if side not in retracted:
+                retracted[side] = self._retract_tip(side)
+            return retracted[side]
+
+        return [
+            _Phase("right_approach", lambda: {"right": self._grasp_tip("right", p.pregrasp_backoff_m)}, (False, False)),
+            _Phase("right_lower", lambda: {"right": self._grasp_tip("right")}, (False, False), slow=True),
+            _Phase("right_grasp", lambda: {}, (False, True), wait_steps=p.grip_wait_steps),
+            _Phase("lift", lambda: {"right": self._carry_tip("right", above_source())}, (False, True), slow=True),
+            _Phase("to_handover", lambda: {"right": self._carry_tip("right", handover)}, (False, True)),
+            _Phase("left_approach", lambda: {"left": self._grasp_tip("left", p.pregrasp_backoff_m)}, (False, True)),
+            _Phase("left_lower", lambda: {"left": self._grasp_tip("left")}, (False, True), slow=True),
+            _Phase("left_grasp", lambda: {}, (True, True), wait_steps=p.grip_wait_steps),
+            _Phase("right_release", lambda: {}, (True, False), wait_steps=p.grip_wait_steps),
+            _Phase("right_retract", lambda: {"right": retract_once("right")}, (True, False)),
+            _Phase("right_home", lambda: {"right": home["right"]}, (True, False)),
+            _Phase("to_target", lambda: {"left": self._carry_tip("left", above_target)}, (True, False)),
+            _Phase("insert", lambda: {"left": self._carry_tip("left", onto_target)}, (True, False), slow=True),
+            _Phase("left_release", lambda: {}, (False, False), wait_steps=p.grip_wait_steps),
+            _Phase("left_retract", lambda: {"left": retract_once("left")}, (False, False)),
+            _Phase("left_home", lambda: {"left": home["left"]}, (False, False)),
+        ]
+
+    # --- policy ---------------------------------------------------------------------------------
+    def act(self) -> np.ndarray:
+        """The next action (8,) float32: tip targets left, right (m), jaws left, right (1 closed)."""
+        jaws = (False, False)
+        while self.index < len(self.phases):
+            phase = self.phases[self.index]
+            jaws = phase.jaws
+            if phase.wait_steps:
+                if self.waited < phase.wait_steps:
+                    self.waited += 1
+                    break
+                self.waited = 0
+                self.index += 1
+                continue
+            goals = phase.goals()
+            speed = self.params.slow_speed_m_s if phase.slow else self.params.speed_m_s
+            max_step = speed * CONTROL_PERIOD_S
+            reached = all(np.linalg.norm(goal - self.env.physics.shaft(side).tip_m) < self.params.reach_tolerance_m
+                          for side, goal in goals.items())
+            if not reached:
+                for side, goal in goals.items():
+                    delta = goal - self.command[side]
+                    distance = float(np.linalg.norm(delta))
+                    self.command[side] = self.command[side] + delta * min(1.0, max_step / max(distance, 1e-12))
+                break
+            self.index += 1
+        left, right = self.command["left"], self.command["right"]
+        return np.concatenate([left, right, np.array(jaws, dtype=float)]).astype(np.float32)
