@@ -10,6 +10,11 @@ Observation: ``pixels: {"endoscope": (H, W, 3) uint8}`` and ``agent_pos`` (8,) f
 measured tip positions (m) and the commanded jaw states h in {0, 1}. With
 ``obs_type="pixels_agent_pos_environment_state"`` also ``environment_state`` (7,) float64, the ring pose
 (position in m, quaternion w x y z).
+
+Reward: the stage reached so far (0 to 3, see ``lerobot_fls.task``); the episode terminates at stage 3.
+``info``: ``is_success`` (stage 3), ``stage``, ``source_peg``, and per arm (left, right) ``tip_error_m``,
+the distance from the simulated tip to the commanded tip target, ``port_error_m``, the distance from
+the port point to the shaft axis, and ``ik_clamped``, whether the target was out of reach.
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ from lerobot_fls.port_ik import PortIK
 from lerobot_fls.task import PLACED, StageTracker
 
 CONTROL_PERIOD_S = 0.1
+IK_ITERATIONS = 10  # QP steps per control period: together they span 0.1 s of joint motion
+JOINT_TARGET_DECIMALS = 6  # joint targets are quantized to 1 urad (about 1 um at the tip)
 SUBSTEPS_PER_TARGET = 5  # physics steps between updates of the ramped joint targets (10 ms)
 OBS_TYPES = ("pixels_agent_pos", "pixels_agent_pos_environment_state")
 # Tip workspace in the board frame (m): the board's area up to 9 cm above it.
@@ -69,10 +76,12 @@ class PegTransferEnv(gym.Env):
         self.layout = layout or BoardLayout.simplified()
         self.physics = FLSPhysics(self.layout, self.image_size, self.render_size)
         self.n_substeps = int(round(CONTROL_PERIOD_S / self.physics.model.opt.timestep))
-        self.ik = {s: PortIK(m.base_pos_m, m.base_yaw_rad, m.port_m)
+        self.ik = {s: PortIK(m.base_pos_m, m.base_yaw_rad, m.port_m, step_dt_s=CONTROL_PERIOD_S / IK_ITERATIONS,
+                             max_iterations=IK_ITERATIONS)
                    for s in ARMS for m in [self.layout.arm(s)]}
-        self.home_q = {s: self.ik[s].home(np.array(self.layout.arm(s).home_q_seed_rad),
-                                          np.array(self.layout.arm(s).home_tip_m)).q for s in ARMS}
+        self.home_q = {s: np.round(self.ik[s].home(np.array(self.layout.arm(s).home_q_seed_rad),
+                                                   np.array(self.layout.arm(s).home_tip_m)).q,
+                                   JOINT_TARGET_DECIMALS) for s in ARMS}
         self.tracker = StageTracker(self.layout)
         self._renderers: dict[str, mujoco.Renderer] = {}  # made lazily, in the process that renders
         low = np.concatenate([TIP_LOW_M, TIP_LOW_M, [0.0, 0.0]]).astype(np.float32)
@@ -80,14 +89,16 @@ class PegTransferEnv(gym.Env):
         self.action_space = spaces.Box(low, high, dtype=np.float32)
         obs = {
             "pixels": spaces.Dict({"endoscope": spaces.Box(0, 255, (image_height, image_width, 3), np.uint8)}),
-            "agent_pos": spaces.Box(-np.inf, np.inf, (8,), np.float32),
+            "agent_pos": spaces.Box(np.array([-0.5] * 6 + [0, 0], np.float32),
+                                    np.array([0.5] * 6 + [1, 1], np.float32), dtype=np.float32),
         }
         if obs_type == "pixels_agent_pos_environment_state":
-            obs["environment_state"] = spaces.Box(-np.inf, np.inf, (7,), np.float64)
+            obs["environment_state"] = spaces.Box(-1.0, 1.0, (7,), np.float64)
         self.observation_space = spaces.Dict(obs)
         self.source_peg = 0
         self.jaw_closed = np.zeros(2, dtype=bool)
         self.q_command = dict(self.home_q)
+        self.tip_target = {s: np.array(self.layout.arm(s).home_tip_m) for s in ARMS}
         self.last_ik = {}
 
     # --- gymnasium API ------------------------------------------------------------------------
@@ -113,6 +124,7 @@ class PegTransferEnv(gym.Env):
         physics.set_ring_pose(np.array([*ring_xy, 0.5 * self.layout.ring.height_m + 1e-4]), yaw)
         self.jaw_closed[:] = False
         self.q_command = dict(self.home_q)
+        self.tip_target = {s: np.array(self.layout.arm(s).home_tip_m) for s in ARMS}
         self.last_ik = {}
         self._hold_command(int(round(SETTLE_S / physics.model.opt.timestep)))
         self.tracker.reset()
@@ -127,8 +139,11 @@ class PegTransferEnv(gym.Env):
         u = np.clip(u, self.action_space.low, self.action_space.high)
         q_start = dict(self.q_command)
         for i, side in enumerate(ARMS):
-            self.last_ik[side] = self.ik[side].solve(u[3 * i:3 * i + 3])
-            self.q_command[side] = self.last_ik[side].q
+            self.tip_target[side] = u[3 * i:3 * i + 3]
+            self.last_ik[side] = self.ik[side].solve(self.tip_target[side])
+            # placo's QP differs run to run in the last digits (memory-alignment dependent); quantizing the
+            # joint targets keeps those differences out of the physics, so a seed replays exactly.
+            self.q_command[side] = np.round(self.last_ik[side].q, JOINT_TARGET_DECIMALS)
         self.jaw_closed = u[6:8] >= 0.5
         self._ramp_command(q_start, self.q_command)
         stage = self.tracker.update(self.physics)
@@ -200,7 +215,7 @@ class PegTransferEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         p = self.physics
-        tip_error = [float(np.linalg.norm(p.shaft(s).tip_m - self.ik[s].tip_world())) for s in ARMS]
+        tip_error = [float(np.linalg.norm(p.shaft(s).tip_m - self.tip_target[s])) for s in ARMS]
         return {
             "is_success": self.tracker.stage == PLACED,
             "stage": self.tracker.stage,

@@ -33,6 +33,7 @@ class RingGeometry:
     height_m: float = 0.008
     lug_length_m: float = 0.006
     lug_thickness_m: float = 0.002
+    lug_lift_m: float = 0.0004  # lug bottoms sit this far above the wall bottoms: only the walls touch the board
     density_kg_m3: float = 1200.0
 
     @property
@@ -123,7 +124,7 @@ class BoardLayout:
     ring: RingGeometry = field(default_factory=RingGeometry)
     right_arm: ArmMount = field(default_factory=_right_arm)
     endoscope: CameraMount = CameraMount(pos_m=(0.0, -0.11, 0.12), target_m=(0.0, 0.0, 0.0), fovy_deg=55.0)
-    overview: CameraMount = CameraMount(pos_m=(0.0, -1.55, 0.55), target_m=(0.0, -0.3, -0.12), fovy_deg=45.0)
+    overview: CameraMount = CameraMount(pos_m=(0.0, 0.6, 0.75), target_m=(0.0, -0.22, -0.03), fovy_deg=50.0)
 
     @classmethod
     def simplified(cls) -> BoardLayout:

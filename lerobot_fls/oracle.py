@@ -171,3 +171,42 @@ class ScriptedOracle:
             self.index += 1
         left, right = self.command["left"], self.command["right"]
         return np.concatenate([left, right, np.array(jaws, dtype=float)]).astype(np.float32)
+
+
+@dataclass
+class EpisodeResult:
+    """Outcome of one oracle episode; frames are filled only when recording."""
+
+    seed: int
+    source_peg: int
+    success: bool
+    stage: int
+    steps: int
+    max_tip_error_m: float
+    max_port_error_m: float
+    endoscope_frames: list[np.ndarray]
+    overview_frames: list[np.ndarray]
+
+
+def run_oracle_episode(env: PegTransferEnv, seed: int, source_peg: int | None = None, record: bool = False,
+                       max_steps: int = 300, params: OracleParams | None = None) -> EpisodeResult:
+    """Reset ``env`` with ``seed`` (and ``source_peg``), run the oracle to the end of the episode."""
+    obs, info = env.reset(seed=seed, options=None if source_peg is None else {"source_peg": source_peg})
+    oracle = ScriptedOracle(env, params)
+    endoscope, overview = [], []
+    tip_error = port_error = 0.0
+    steps = 0
+    for steps in range(1, max_steps + 1):
+        if record:
+            endoscope.append(obs["pixels"]["endoscope"])
+            overview.append(env.render())
+        obs, _, terminated, truncated, info = env.step(oracle.act())
+        tip_error = max(tip_error, float(np.max(info["tip_error_m"])))
+        port_error = max(port_error, float(np.max(info["port_error_m"])))
+        if terminated or truncated or oracle.phase == "done":
+            break
+    if record:
+        endoscope.append(obs["pixels"]["endoscope"])
+        overview.append(env.render())
+    return EpisodeResult(seed, info["source_peg"], bool(info["is_success"]), int(info["stage"]), steps,
+                         tip_error, port_error, endoscope, overview)

@@ -41,6 +41,8 @@ def _look_at_quat(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
     forward = target - pos
     forward /= np.linalg.norm(forward)
     right = np.cross(forward, [0.0, 0.0, 1.0])
+    if np.linalg.norm(right) < 1e-6:
+        raise ValueError(f"camera at {pos.tolist()} looks straight along z; tilt it towards {target.tolist()}")
     right /= np.linalg.norm(right)
     up = np.cross(right, forward)
     rot = np.column_stack([right, up, -forward])  # camera looks along its -z
@@ -66,11 +68,12 @@ def _add_ring(spec: mujoco.MjSpec, layout: BoardLayout) -> None:
             (f"ring_wall{k}", ring.hole_apothem_m + 0.5 * ring.wall_thickness_m,
              [0.5 * ring.wall_thickness_m, half_side, 0.5 * ring.height_m]),
             (f"ring_lug{k}", ring.lug_centre_radius_m,
-             [0.5 * ring.lug_length_m, 0.5 * ring.lug_thickness_m, 0.5 * ring.height_m]),
+             [0.5 * ring.lug_length_m, 0.5 * ring.lug_thickness_m, 0.5 * ring.height_m - 0.5 * ring.lug_lift_m]),
         ):
+            lift = 0.5 * ring.lug_lift_m if name.startswith("ring_lug") else 0.0
             body.add_geom(name=name, default=contact, type=mujoco.mjtGeom.mjGEOM_BOX, size=size,
-                          pos=radius * radial, quat=_yaw_quat(angle), density=ring.density_kg_m3,
-                          material="rubber")
+                          pos=radius * radial + [0.0, 0.0, lift], quat=_yaw_quat(angle),
+                          density=ring.density_kg_m3, material="rubber")
 
 
 def _add_pegs(spec: mujoco.MjSpec, layout: BoardLayout) -> None:

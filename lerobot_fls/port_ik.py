@@ -11,7 +11,11 @@ so the arm's redundancy sets the roll). Solved with placo, in the arm's base fra
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import NamedTuple
 
@@ -45,6 +49,20 @@ class IKResult(NamedTuple):
     clamped: bool
 
 
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence C-level writes to stdout (placo prints a line for every model it loads)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def _ik_model_xml() -> str:
     """MJCF text of one arm plus the virtual prismatic joint, as placo reads it (no keyframes, no sites)."""
     spec = mujoco.MjSpec.from_file(asset_path("panda_forceps.xml"))
@@ -74,7 +92,7 @@ class PortIK:
         self.max_iterations = max_iterations
         self.tolerance_m = tolerance_m
         self.reach_tolerance_m = reach_tolerance_m
-        with tempfile.TemporaryDirectory() as tmp:
+        with tempfile.TemporaryDirectory() as tmp, _quiet_stdout():
             path = Path(tmp) / "panda_forceps_ik.xml"
             path.write_text(_ik_model_xml())
             self.robot = placo.RobotWrapper(str(path), placo.Flags.mjcf | placo.Flags.ignore_collisions)
@@ -84,18 +102,25 @@ class PortIK:
         for joint, limit in zip(ARM_JOINTS, VELOCITY_LIMITS_RAD_S, strict=True):
             self.robot.set_velocity_limit(joint, limit)
         self.robot.set_velocity_limit(VIRTUAL_JOINT, 1.0)
+        self.step_dt_s = step_dt_s
+        self.orientation_weight = orientation_weight
+        self._make_solver()
+
+    def _make_solver(self) -> None:
+        """A fresh placo solver: it keeps warm-start state between solves, which would make episodes that
+        start from the same configuration differ in the last digits."""
         self.solver = placo.KinematicsSolver(self.robot)
         self.solver.mask_fbase(True)
         self.solver.enable_joint_limits(True)
         self.solver.enable_velocity_limits(True)
-        self.solver.dt = step_dt_s
+        self.solver.dt = self.step_dt_s
         port_base = self.to_base(self.port_m)
         self.tip_task = self.solver.add_position_task(TIP_FRAME, port_base)
         self.tip_task.configure("tip", "soft", 1.0)
         self.port_task = self.solver.add_position_task(VIRTUAL_FRAME, port_base)
         self.port_task.configure("port", "hard", 1.0)
         self.roll_task = self.solver.add_orientation_task(TIP_FRAME, np.eye(3))
-        self.roll_task.configure("roll", "soft", orientation_weight)
+        self.roll_task.configure("roll", "soft", self.orientation_weight)
         self.solver.add_regularization_task(1e-6)
 
     def to_base(self, point_m: np.ndarray) -> np.ndarray:
@@ -106,7 +131,12 @@ class PortIK:
         return self.base_rot @ point_m + self.base_pos_m
 
     def set_state(self, q: np.ndarray) -> None:
-        """Start from joint angles ``q`` (7,); the virtual joint starts at the current insertion depth."""
+        """Start from joint angles ``q`` (7,) at rest, with a fresh solver; the virtual joint starts at the
+        current insertion depth."""
+        self._make_solver()
+        self.robot.set_T_world_fbase(np.eye(4))  # the masked floating base still drifts in the last digits
+        self.robot.state.qd[:] = 0.0
+        self.robot.state.qdd[:] = 0.0
         for joint, value in zip(ARM_JOINTS, q, strict=True):
             self.robot.set_joint(joint, float(value))
         self.robot.set_joint(VIRTUAL_JOINT, 0.0)
@@ -150,26 +180,30 @@ class PortIK:
     def solve(self, tip_target_m: np.ndarray, max_iterations: int | None = None) -> IKResult:
         """Move the IK state towards the world-frame tip target (3,) and return the solution reached.
 
-        Each iteration is one velocity-limited QP step (``step_dt_s``); iterating stops when the tip
-        stops moving. Targets out of reach end at the nearest reachable tip position, flagged ``clamped``.
+        Each iteration is one QP step of ``step_dt_s`` seconds within the joint velocity limits, so a far
+        target is approached at the arm's top speed, never in a jump; iterating stops when the tip stops
+        moving. A target out of reach ends at the nearest reachable tip position, flagged ``clamped``.
         """
         target_base = self.to_base(tip_target_m)
         self.tip_task.target_world = target_base
         self.roll_task.R_world_frame = self._roll_target(target_base)
-        previous = self.robot.get_T_world_frame(TIP_FRAME)[:3, 3].copy()
+        start = self.robot.get_T_world_frame(TIP_FRAME)[:3, 3].copy()
+        previous = start
         for _ in range(max_iterations or self.max_iterations):
             try:
                 self.solver.solve(True)
             except RuntimeError:  # infeasible QP: keep the last feasible configuration
                 break
             self.robot.update_kinematics()
-            tip = self.robot.get_T_world_frame(TIP_FRAME)[:3, 3]
-            if np.linalg.norm(tip - previous) < self.tolerance_m:
+            tip = self.robot.get_T_world_frame(TIP_FRAME)[:3, 3].copy()
+            step = np.linalg.norm(tip - previous)
+            previous = tip
+            if step < self.tolerance_m:
                 break
-            previous = tip.copy()
-        tip = self.robot.get_T_world_frame(TIP_FRAME)[:3, 3]
-        tip_error = float(np.linalg.norm(tip - target_base))
+        tip_error = float(np.linalg.norm(previous - target_base))
         virtual = self.robot.get_T_world_frame(VIRTUAL_FRAME)[:3, 3]
         port_error = float(np.linalg.norm(virtual - self.to_base(self.port_m)))
+        # Out of reach: still far from the target although the tip no longer gets any closer.
+        stuck = np.linalg.norm(previous - start) < 0.1 * self.reach_tolerance_m
         return IKResult(self.q(), float(self.robot.get_joint(VIRTUAL_JOINT)), tip_error, port_error,
-                        tip_error > self.reach_tolerance_m)
+                        bool(stuck and tip_error > self.reach_tolerance_m))

@@ -9,7 +9,7 @@
   <!-- contact settings for friction-only grasping of a ~1 g object: elliptic cone, high impratio -->
   <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="100"/>
   <visual>
-    <quality shadowsize="0" offsamples="0"/>
+    <quality shadowsize="0" offsamples="0" numslices="12" numstacks="8"/>
     <global offwidth="320" offheight="240"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
   </visual>
