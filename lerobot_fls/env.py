@@ -7,14 +7,16 @@ targets, the physics runs 50 steps of 2 ms with the joint targets ramped across 
 every 10 ms) and the ramp velocity fed forward.
 
 Observation: ``pixels: {"endoscope": (H, W, 3) uint8}`` and ``agent_pos`` (8,) float32, the current u:
-measured tip positions (m) and the commanded jaw states h in {0, 1}. With
+the tip targets in force (the last action, clipped to the action space; the home tips after a reset)
+and the jaw states h in {0, 1} in force, the paper's (x_ref_forcep-left, x_ref_forcep-right, h). With
 ``obs_type="pixels_agent_pos_environment_state"`` also ``environment_state`` (7,) float64, the ring pose
 (position in m, quaternion w x y z).
 
 Reward: the stage reached so far (0 to 3, see ``lerobot_fls.task``); the episode terminates at stage 3.
-``info``: ``is_success`` (stage 3), ``stage``, ``source_peg``, and per arm (left, right) ``tip_error_m``,
-the distance from the simulated tip to the commanded tip target, ``port_error_m``, the distance from
-the port point to the shaft axis, and ``ik_clamped``, whether the target was out of reach.
+``info``: ``is_success`` (stage 3), ``stage``, ``source_peg``, and per arm (left, right):
+``tip_pos_m`` (2, 3) the simulated tip positions, ``tip_error_m`` the distance from the simulated tip to
+its target, ``port_error_m`` the distance from the port point to the shaft axis, and ``ik_clamped``,
+whether the target was out of reach.
 """
 
 from __future__ import annotations
@@ -200,8 +202,8 @@ class PegTransferEnv(gym.Env):
         return renderer.render()
 
     def agent_pos(self) -> np.ndarray:
-        """(8,) float32 current u: measured tip xyz left, right (m), commanded jaw states h left, right."""
-        tips = [self.physics.shaft(side).tip_m for side in ARMS]
+        """(8,) float32 current u: tip targets left, right (m), jaw states h left, right in {0, 1}."""
+        tips = [self.tip_target[side] for side in ARMS]
         return np.concatenate([*tips, self.jaw_closed.astype(float)]).astype(np.float32)
 
     def _observation(self) -> dict[str, Any]:
@@ -215,11 +217,13 @@ class PegTransferEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         p = self.physics
-        tip_error = [float(np.linalg.norm(p.shaft(s).tip_m - self.tip_target[s])) for s in ARMS]
+        tips = np.array([p.shaft(s).tip_m for s in ARMS])
+        tip_error = [float(np.linalg.norm(tips[i] - self.tip_target[s])) for i, s in enumerate(ARMS)]
         return {
             "is_success": self.tracker.stage == PLACED,
             "stage": self.tracker.stage,
             "source_peg": self.source_peg,
+            "tip_pos_m": tips,
             "tip_error_m": np.array(tip_error),
             "port_error_m": np.array([p.port_error_m(s) for s in ARMS]),
             "ik_clamped": np.array([self.last_ik[s].clamped if s in self.last_ik else False for s in ARMS]),

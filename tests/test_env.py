@@ -123,8 +123,9 @@ def test_out_of_range_action_is_clipped_to_the_action_space(env):
     for _ in range(30):
         obs, _, _, _, info = env.step(action)
     low, high = env.action_space.low[:3], env.action_space.high[:3]
-    assert np.all(obs["agent_pos"][:3] >= low - 2e-3) and np.all(obs["agent_pos"][:3] <= high + 2e-3)
-    np.testing.assert_allclose(obs["agent_pos"][:2], low[:2], atol=2e-3)  # ended at the clipped corner
+    corner = np.array([low[0], low[1], high[2]])
+    np.testing.assert_array_equal(obs["agent_pos"][:3], corner)  # the target in force is the clipped one
+    np.testing.assert_allclose(info["tip_pos_m"][0], corner, atol=2e-3)  # and the tip went there
     assert obs["agent_pos"][6] == 1.0
     assert np.all(info["port_error_m"] < 1e-3)
 

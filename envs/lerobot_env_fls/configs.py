@@ -17,7 +17,7 @@ CAMERA = "endoscope"
 ACTION_DIM = 8
 """Tip target xyz left, right (m, board frame), jaw left, right in [0, 1] (>= 0.5 closes)."""
 AGENT_POS_DIM = 8
-"""Measured tip xyz left, right (m, board frame), commanded jaw states left, right in {0, 1}."""
+"""Tip targets in force xyz left, right (m, board frame), jaw states in force left, right in {0, 1}."""
 ENVIRONMENT_STATE_DIM = 7
 """Object pose: position xyz (m) and orientation quaternion wxyz."""
 

@@ -1,0 +1,105 @@
+"""Demonstrations as LeRobotDatasets (v3): one frame per control step at 10 fps.
+
+Frame t holds the endoscope image and u_t (``observation.state``, the command in force) observed before
+the step, and u_{t+1} (``action``, the command sent at the step). Extra per-frame columns (phase,
+constraint bounds, feedback force) can be declared with ``extra_features``; their keys sit outside
+``observation.*`` / ``action`` so no policy reads them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from lerobot.configs.video import RGBEncoderConfig
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
+from lerobot_fls.oracle import ScriptedOracle
+
+FPS = round(1.0 / CONTROL_PERIOD_S)
+IMAGE_KEY = "observation.images.endoscope"
+U_NAMES = ["left_tip_x_m", "left_tip_y_m", "left_tip_z_m", "right_tip_x_m", "right_tip_y_m", "right_tip_z_m",
+           "left_jaw_closed", "right_jaw_closed"]
+ROBOT_TYPE = "fls_dual_panda_forceps"
+VIDEO_CODEC = "h264"  # AV1 (LeRobot's default) is slow to encode on a CPU and unreadable by some OpenCV builds
+
+
+def dataset_features(image_size: tuple[int, int] = (128, 96),
+                     extra_features: dict[str, dict] | None = None) -> dict[str, dict]:
+    """LeRobot feature spec; ``image_size`` is (width, height) in pixels."""
+    width, height = image_size
+    features = {
+        IMAGE_KEY: {"dtype": "video", "shape": (height, width, 3), "names": ["height", "width", "channels"]},
+        "observation.state": {"dtype": "float32", "shape": (len(U_NAMES),), "names": U_NAMES},
+        "action": {"dtype": "float32", "shape": (len(U_NAMES),), "names": U_NAMES},
+    }
+    features.update(extra_features or {})
+    return features
+
+
+def task_string(source_peg: int) -> str:
+    return f"transfer the ring from source peg {source_peg} to the target peg"
+
+
+class DemonstrationWriter:
+    """Appends episodes to a LeRobotDataset at ``root`` (created, or resumed when ``resume``)."""
+
+    def __init__(self, root: str | Path, repo_id: str, features: dict[str, dict], resume: bool = False) -> None:
+        encoder = RGBEncoderConfig(vcodec=VIDEO_CODEC)
+        if resume:
+            self.dataset = LeRobotDataset.resume(repo_id, root=root, rgb_encoder=encoder)
+        else:
+            self.dataset = LeRobotDataset.create(repo_id, FPS, features, root=root, robot_type=ROBOT_TYPE,
+                                                 use_videos=True, rgb_encoder=encoder)
+
+    def add_step(self, obs: dict[str, Any], action: np.ndarray, task: str, extra: dict[str, Any] | None = None) -> None:
+        """One frame from an env observation (before the step) and the action taken at the step."""
+        frame = {
+            IMAGE_KEY: obs["pixels"]["endoscope"],
+            "observation.state": np.asarray(obs["agent_pos"], dtype=np.float32),
+            "action": np.asarray(action, dtype=np.float32),
+            "task": task,
+        }
+        frame.update(extra or {})
+        self.dataset.add_frame(frame)
+
+    def save_episode(self) -> None:
+        self.dataset.save_episode()
+
+    def discard_episode(self) -> None:
+        self.dataset.clear_episode_buffer()
+
+    def finalize(self) -> None:
+        self.dataset.finalize()
+
+
+def record_oracle_dataset(root: str | Path, repo_id: str, episodes: int, seed: int = 0) -> LeRobotDataset:
+    """Scripted-oracle demonstrations, episode i from seed ``seed + i`` and source peg ``i % 3``.
+
+    Only successful episodes are kept. Returns the dataset opened for reading (PyAV video decoding:
+    torchcodec needs a system FFmpeg).
+    """
+    env = PegTransferEnv()
+    writer = DemonstrationWriter(root, repo_id, dataset_features(env.image_size))
+    n_pegs = len(env.layout.source_pegs_m)
+    try:
+        for i in range(episodes):
+            source_peg = i % n_pegs
+            obs, _ = env.reset(seed=seed + i, options={"source_peg": source_peg})
+            oracle = ScriptedOracle(env)
+            for _ in range(env.spec.max_episode_steps if env.spec else 300):
+                action = oracle.act()
+                writer.add_step(obs, action, task_string(source_peg))
+                obs, _, terminated, truncated, info = env.step(action)
+                if terminated or truncated:
+                    break
+            if info["is_success"]:
+                writer.save_episode()
+            else:
+                writer.discard_episode()
+    finally:
+        writer.finalize()
+        env.close()
+    return LeRobotDataset(repo_id, root=root, video_backend="pyav")
