@@ -154,7 +154,7 @@ class PegTransferEnv(gym.Env):
 
     def render(self) -> np.ndarray:
         """(render_height, render_width, 3) uint8 image of the overview camera."""
-        return self._render_camera("overview", self.render_size)
+        return self.render_camera("overview", self.render_size)
 
     def close(self) -> None:
         for renderer in self._renderers.values():
@@ -193,7 +193,9 @@ class PegTransferEnv(gym.Env):
         for side in ARMS:
             d.ctrl[p.arm_vel_act[side]] = 0.0
 
-    def _render_camera(self, camera: str, size: tuple[int, int]) -> np.ndarray:
+    def render_camera(self, camera: str, size: tuple[int, int]) -> np.ndarray:
+        """(height, width, 3) uint8 image of ``camera`` ("endoscope" or "overview"); ``size`` is (width,
+        height) and must fit the offscreen buffer (the larger of image and render sizes)."""
         renderer = self._renderers.get(camera)
         if renderer is None:
             renderer = mujoco.Renderer(self.physics.model, height=size[1], width=size[0])
@@ -208,7 +210,7 @@ class PegTransferEnv(gym.Env):
 
     def _observation(self) -> dict[str, Any]:
         obs: dict[str, Any] = {
-            "pixels": {"endoscope": self._render_camera("endoscope", self.image_size)},
+            "pixels": {"endoscope": self.render_camera("endoscope", self.image_size)},
             "agent_pos": self.agent_pos(),
         }
         if self.obs_type == "pixels_agent_pos_environment_state":
