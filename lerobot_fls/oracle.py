@@ -17,6 +17,7 @@ import numpy as np
 
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
 from lerobot_fls.layout import ARMS
+from lerobot_fls.physics import FLSPhysics
 
 Vec3 = np.ndarray
 
@@ -38,6 +39,42 @@ class OracleParams:
     above_peg_clearance_m: float = 0.006  # ring bottom above the target peg's top before lowering
     release_bottom_m: float = 0.010  # ring bottom height when the jaws open over the target peg
     grip_wait_steps: int = 4  # control steps to wait after closing or opening jaws
+
+
+def lug_facing_port(physics: FLSPhysics, side: str) -> int:
+    """Index of the ring lug pointing most nearly at arm ``side``'s port (in the ring's plane): the
+    horizontal jaw axis then lies across its thickness."""
+    centre = physics.ring_pose()[:3]
+    towards_port = (physics.port_m[side] - centre)[:2]
+    towards_port /= np.linalg.norm(towards_port)
+    radial = (physics.ring_lug_centres_m() - centre)[:, :2]
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    return int(np.argmax(radial @ towards_port))
+
+
+def grasp_tip_m(physics: FLSPhysics, side: str, lug: int, params: OracleParams, backoff_m: float = 0.0) -> Vec3:
+    """Tip goal (3,) that puts arm ``side``'s jaws across ring lug ``lug``, backed off along the shaft by
+    ``backoff_m``."""
+    lug_centre = physics.ring_lug_centres_m()[lug]
+    ring_axis = physics.ring_axis()
+    radial = lug_centre - physics.ring_pose()[:3]
+    radial -= np.dot(radial, ring_axis) * ring_axis
+    radial /= np.linalg.norm(radial)
+    tip = lug_centre + params.tip_from_lug_radial_m * radial + params.tip_from_lug_up_m * ring_axis
+    shaft = tip - physics.port_m[side]
+    shaft /= np.linalg.norm(shaft)
+    return tip - backoff_m * shaft
+
+
+def carry_tip_m(physics: FLSPhysics, side: str, ring_goal_m: Vec3) -> Vec3:
+    """Tip goal of arm ``side`` that moves the ring it holds so the ring's centre reaches ``ring_goal_m``."""
+    return physics.shaft(side).tip_m + (np.asarray(ring_goal_m) - physics.ring_pose()[:3])
+
+
+def retract_tip_m(physics: FLSPhysics, side: str, distance_m: float) -> Vec3:
+    """Tip goal ``distance_m`` back along arm ``side``'s shaft, towards its port."""
+    state = physics.shaft(side)
+    return state.tip_m - distance_m * state.axis
 
 
 @dataclass
@@ -73,37 +110,16 @@ class ScriptedOracle:
     def _ring_centre(self) -> Vec3:
         return self.env.physics.ring_pose()[:3]
 
-    def _lug_facing_port(self, side: str) -> int:
-        centre = self._ring_centre()
-        lugs = self.env.physics.ring_lug_centres_m()
-        port = self.env.physics.port_m[side]
-        towards_port = (port - centre)[:2] / np.linalg.norm((port - centre)[:2])
-        radial = (lugs - centre)[:, :2]
-        radial /= np.linalg.norm(radial, axis=1, keepdims=True)
-        return int(np.argmax(radial @ towards_port))
-
     def _grasp_tip(self, side: str, backoff_m: float = 0.0) -> Vec3:
-        """Tip goal (3,) that puts the jaws across the chosen lug, backed off along the shaft by ``backoff_m``."""
-        p = self.params
         if self.lug[side] is None:
-            self.lug[side] = self._lug_facing_port(side)
-        lug = self.env.physics.ring_lug_centres_m()[self.lug[side]]
-        ring_axis = self.env.physics.ring_axis()
-        radial = lug - self._ring_centre()
-        radial -= np.dot(radial, ring_axis) * ring_axis
-        radial /= np.linalg.norm(radial)
-        tip = lug + p.tip_from_lug_radial_m * radial + p.tip_from_lug_up_m * ring_axis
-        shaft = tip - self.env.physics.port_m[side]
-        shaft /= np.linalg.norm(shaft)
-        return tip - backoff_m * shaft
+            self.lug[side] = lug_facing_port(self.env.physics, side)
+        return grasp_tip_m(self.env.physics, side, self.lug[side], self.params, backoff_m)
 
     def _carry_tip(self, side: str, ring_goal_m: Vec3) -> Vec3:
-        """Tip goal that moves the held ring's centre to ``ring_goal_m`` (3,)."""
-        return self.env.physics.shaft(side).tip_m + (ring_goal_m - self._ring_centre())
+        return carry_tip_m(self.env.physics, side, ring_goal_m)
 
     def _retract_tip(self, side: str) -> Vec3:
-        state = self.env.physics.shaft(side)
-        return state.tip_m - self.params.pregrasp_backoff_m * state.axis
+        return retract_tip_m(self.env.physics, side, self.params.pregrasp_backoff_m)
 
     def _make_phases(self) -> list[_Phase]:
         p, layout = self.params, self.env.layout
