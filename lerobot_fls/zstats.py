@@ -1,0 +1,69 @@
+"""The paper's sigma_ave: how consistent the z_ref trajectories of repeated demonstrations are.
+
+Trials are aligned at their grasp time (the first frame where the right jaw closes, as the paper
+synchronises its 12 collection trials), cut to the window where every trial has data, and
+``sigma_ave = mean over aligned steps t of Var_k(z_ref[k, t])`` per arm, in m^2. ``Var`` is the
+population variance over the K trials (numpy's default, ddof = 0). The paper reports mm^2
+(5.65 / 2.74 left / right with constraints, 6.56 / 4.78 without); the CLI prints
+``m2_to_mm2(sigma_ave(...))``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from lerobot_fls.phases import jaw_closed, validate_trajectory
+
+MM2_PER_M2 = 1e6
+
+
+def grasp_frame(u: np.ndarray) -> int:
+    """First frame t >= 1 where the right jaw goes from open to closed in u (T, 8).
+
+    Raises ``ValueError`` if the right jaw never closes.
+    """
+    right_closed = jaw_closed(validate_trajectory(u))[:, 1]
+    closing = np.flatnonzero(right_closed[1:] & ~right_closed[:-1])
+    if closing.size == 0:
+        raise ValueError("the right jaw never closes in this trajectory: no grasp to align on")
+    return int(closing[0]) + 1
+
+
+def align_at(trials: Sequence[np.ndarray], grasp_frames: Sequence[int]) -> np.ndarray:
+    """(K, T_common, 2) z_ref of K trials aligned at their grasp frames.
+
+    ``trials``: K arrays (T_k, 2) of z_ref (m), left, right. ``grasp_frames``: one frame per trial.
+    The window spans ``min_k(grasp_k)`` steps before the grasp to ``min_k(T_k - grasp_k)`` steps from it,
+    so every trial has data; the grasp is at index ``min(grasp_frames)`` of the result.
+    """
+    if len(trials) == 0 or len(trials) != len(grasp_frames):
+        raise ValueError(f"need one grasp frame per trial and at least one trial, got {len(trials)} trials "
+                         f"and {len(grasp_frames)} grasp frames")
+    arrays = []
+    for k, (trial, frame) in enumerate(zip(trials, grasp_frames)):
+        trial = np.asarray(trial, dtype=float)
+        if trial.ndim != 2 or trial.shape[1] != 2 or not np.all(np.isfinite(trial)):
+            raise ValueError(f"trial {k} must be a finite (T, 2) array of z_ref, got shape {trial.shape}")
+        if not 0 <= frame < trial.shape[0]:
+            raise ValueError(f"trial {k}: grasp frame {frame} outside [0, {trial.shape[0] - 1}]")
+        arrays.append(trial)
+    before = min(grasp_frames)
+    after = min(trial.shape[0] - frame for trial, frame in zip(arrays, grasp_frames))
+    return np.stack([trial[frame - before: frame + after] for trial, frame in zip(arrays, grasp_frames)])
+
+
+def sigma_ave(trials: Sequence[np.ndarray], grasp_frames: Sequence[int]) -> np.ndarray:
+    """(2,) sigma_ave (m^2), left, right: the across-trial variance averaged over the aligned window.
+
+    ``trials`` and ``grasp_frames`` as in ``align_at``; needs at least 2 trials.
+    """
+    if len(trials) < 2:
+        raise ValueError(f"sigma_ave needs at least 2 trials, got {len(trials)}")
+    return align_at(trials, grasp_frames).var(axis=0).mean(axis=0)
+
+
+def m2_to_mm2(value_m2: np.ndarray | float) -> np.ndarray | float:
+    """Convert an area or variance from m^2 to mm^2."""
+    return value_m2 * MM2_PER_M2
