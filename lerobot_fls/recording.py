@@ -103,3 +103,20 @@ def record_oracle_dataset(root: str | Path, repo_id: str, episodes: int, seed: i
         writer.finalize()
         env.close()
     return LeRobotDataset(repo_id, root=root, video_backend="pyav")
+
+
+def load_u_trajectories(root: str | Path, repo_id: str = "local/dataset") -> list[np.ndarray]:
+    """Per episode, the commands u (T + 1, 8): ``observation.state`` of every frame and the last action.
+
+    Reads only the tabular data (no video decoding).
+    """
+    dataset = LeRobotDataset(repo_id, root=root, video_backend="pyav")
+    table = dataset.hf_dataset.select_columns(["episode_index", "observation.state", "action"]).with_format("numpy")
+    episodes = np.asarray(table["episode_index"])
+    states = np.stack(table["observation.state"])
+    actions = np.stack(table["action"])
+    trajectories = []
+    for episode in np.unique(episodes):
+        rows = np.flatnonzero(episodes == episode)
+        trajectories.append(np.vstack([states[rows], actions[rows[-1]][None]]))
+    return trajectories

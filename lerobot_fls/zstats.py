@@ -1,7 +1,8 @@
 """The paper's sigma_ave: how consistent the z_ref trajectories of repeated demonstrations are.
 
-Trials are aligned at their grasp time (the first frame where the right jaw closes, as the paper
-synchronises its 12 collection trials), cut to the window where every trial has data, and
+Trials are aligned at their grasp time (as the paper synchronises its 12 collection trials): the
+right-jaw closing that holds longest, i.e. the grasp that lifted the ring, not a missed one that was
+opened again. They are cut to the window where every trial has data, and
 ``sigma_ave = mean over aligned steps t of Var_k(z_ref[k, t])`` per arm, in m^2. ``Var`` is the
 population variance over the K trials (numpy's default, ddof = 0). The paper reports mm^2
 (5.65 / 2.74 left / right with constraints, 6.56 / 4.78 without); the CLI prints
@@ -20,15 +21,18 @@ MM2_PER_M2 = 1e6
 
 
 def grasp_frame(u: np.ndarray) -> int:
-    """First frame t >= 1 where the right jaw goes from open to closed in u (T, 8).
+    """Frame t >= 1 where the right jaw closes (open at t - 1, closed at t) and then stays closed the
+    longest, in u (T, 8): the grasp that took. The earliest such closing on a tie.
 
     Raises ``ValueError`` if the right jaw never closes.
     """
     right_closed = jaw_closed(validate_trajectory(u))[:, 1]
-    closing = np.flatnonzero(right_closed[1:] & ~right_closed[:-1])
-    if closing.size == 0:
+    closings = np.flatnonzero(right_closed[1:] & ~right_closed[:-1]) + 1
+    if closings.size == 0:
         raise ValueError("the right jaw never closes in this trajectory: no grasp to align on")
-    return int(closing[0]) + 1
+    openings = np.flatnonzero(~right_closed[1:] & right_closed[:-1]) + 1
+    held = [int(np.min(openings[openings > t], initial=len(right_closed))) - t for t in closings]
+    return int(closings[int(np.argmax(held))])
 
 
 def align_at(trials: Sequence[np.ndarray], grasp_frames: Sequence[int]) -> np.ndarray:

@@ -17,8 +17,9 @@ def with_right_jaw(states: list[int]) -> np.ndarray:
     return u
 
 
-def test_grasp_frame_is_the_first_right_jaw_closing() -> None:
+def test_grasp_frame_is_the_right_jaw_closing_held_longest() -> None:
     assert grasp_frame(with_right_jaw([0, 0, 0, 1, 1, 0, 1])) == 3
+    assert grasp_frame(with_right_jaw([0, 1, 0, 0, 1, 1, 1, 0])) == 4  # a missed grasp, then the one that took
     assert grasp_frame(with_right_jaw([1, 1, 0, 0.7, 1])) == 3  # closed from the start: the first re-closing
     u = with_right_jaw([0, 0, 1])
     u[1, 6] = 1.0  # the left jaw closing is no grasp
