@@ -1,18 +1,26 @@
-"""The ``fls`` command line: ``fls oracle`` (success rate of the scripted expert), ``fls demo``."""
+"""The ``fls`` command line: oracle, demo, exemplar, collect, stats, plot, push."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_fls.env import PegTransferEnv
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_fls.collect import MODES, collect, run_exemplar
+from lerobot_fls.constraints import ConstraintSet
+from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
 from lerobot_fls.oracle import EpisodeResult, run_oracle_episode
+from lerobot_fls.plots import plot_z_trajectories
+from lerobot_fls.recording import VIDEO_BACKEND, load_u_trajectories
 from lerobot_fls.video import write_mp4
+from lerobot_fls.zstats import grasp_frame, m2_to_mm2, sigma_ave
 
 
 def _run_oracle(episodes: int, seed: int, record: bool) -> list[EpisodeResult]:
@@ -58,17 +66,111 @@ def cmd_oracle(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """The pipeline end to end with its default configuration; everything lands under ``--out``."""
     out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print("== 1. scripted oracle: success rate and videos")
     results = _run_oracle(args.episodes, args.seed, record=True)
     summary = _summary(results)
     _print_summary(summary)
     fps = PegTransferEnv.metadata["render_fps"]
-    out.mkdir(parents=True, exist_ok=True)
     for name in ("overview", "endoscope"):
         frames = [f for r in results for f in getattr(r, f"{name}_frames")]
         print(f"wrote {write_mp4(out / f'oracle_{name}.mp4', frames, fps)}")
     (out / "oracle_summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"wrote {out / 'oracle_summary.json'}")
+
+    print("== 2. exemplary demonstration -> phases -> constraints")
+    constraints_path = out / "constraints.json"
+    cmd_exemplar(argparse.Namespace(out=constraints_path, seed=args.seed, source_peg=0))
+
+    print("== 3. constrained and normal collection (3 source pegs x 4 trials each)")
+    roots = {mode: out / "datasets" / mode for mode in MODES}
+    for mode, root in roots.items():
+        shutil.rmtree(root, ignore_errors=True)  # the demo owns its output folder: start each run afresh
+        cmd_collect(argparse.Namespace(mode=mode, constraints=constraints_path, root=root,
+                                       repo_id=f"local/fls_peg_transfer_{mode}", episodes_per_peg=4, seed=args.seed,
+                                       keep_failures=False, resume=False))
+
+    print("== 4. sigma_ave table and z_ref figure")
+    cmd_stats(argparse.Namespace(root=[str(roots["constrained"]), str(roots["normal"])], json=out / "sigma_ave.json"))
+    _write_sigma_table(out / "sigma_ave.md", roots)
+    for suffix in (".png", ".pdf"):
+        cmd_plot(argparse.Namespace(constrained=roots["constrained"], normal=roots["normal"],
+                                    out=out / f"z_trajectories{suffix}"))
+    print(f"== done: results under {out}")
+    return 0
+
+
+def _write_sigma_table(path: Path, roots: dict[str, Path]) -> None:
+    lines = ["| data collection | sigma_ave left (mm^2) | sigma_ave right (mm^2) |", "|---|---|---|"]
+    for mode, root in roots.items():
+        sigma = _sigma_ave_mm2(str(root))
+        lines.append(f"| {mode.capitalize()} | {sigma[0]:.2f} | {sigma[1]:.2f} |")
+    lines.append("| paper, Constrained / Normal | 5.65 / 6.56 | 2.74 / 4.78 |")
+    path.write_text("\n".join(lines) + "\n")
+    print(f"wrote {path}")
+
+
+def cmd_exemplar(args: argparse.Namespace) -> int:
+    constraint_set, u = run_exemplar(args.out, seed=args.seed, source_peg=args.source_peg)
+    print(f"exemplar: {len(u)} frames ({len(u) * CONTROL_PERIOD_S:.1f} s), {len(constraint_set.phases)} phases")
+    for phase in constraint_set.phases:
+        (l_lo, l_hi), (r_lo, r_hi) = phase.z_bounds_m * 1e3
+        print(f"  {phase.index} {phase.name:18s} frames {phase.start_frame:4d}-{phase.end_frame:4d} "
+              f"ends {phase.trigger:17s} z left [{l_lo:5.1f}, {l_hi:5.1f}] right [{r_lo:5.1f}, {r_hi:5.1f}] mm")
+    print(f"wrote {args.out} and {Path(args.out).with_suffix('.png')}")
+    return 0
+
+
+def cmd_collect(args: argparse.Namespace) -> int:
+    constraint_set = ConstraintSet.load(args.constraints)
+    report = collect(args.mode, constraint_set, args.root, args.repo_id, episodes_per_peg=args.episodes_per_peg,
+                     seed=args.seed, keep_failures=args.keep_failures, resume=args.resume)
+    failures = sum(report.failures_per_peg.values())
+    print(f"{args.mode}: kept {report.kept} demonstrations in {report.seconds:.1f} s; "
+          f"{failures} failed attempts (per source peg {report.failures_per_peg})")
+    missing = sum(report.missing_per_peg.values())
+    if missing:
+        print(f"  {missing} demonstrations missing after the attempts allowed (per source peg {report.missing_per_peg})")
+    print(f"wrote {args.root}")
+    return 0
+
+
+def _sigma_ave_mm2(root: str) -> np.ndarray:
+    trials = load_u_trajectories(root)
+    return m2_to_mm2(sigma_ave([u[:, [2, 5]] for u in trials], [grasp_frame(u) for u in trials]))
+
+
+def cmd_stats(args: argparse.Namespace) -> int:
+    rows = {}
+    print(f"{'dataset':40s} {'K':>3s} {'sigma_ave left':>15s} {'sigma_ave right':>16s}   (mm^2)")
+    for root in args.root:
+        sigma = _sigma_ave_mm2(root)
+        rows[root] = {"episodes": len(load_u_trajectories(root)), "sigma_ave_mm2": {"left": sigma[0], "right": sigma[1]}}
+        print(f"{root:40s} {rows[root]['episodes']:3d} {sigma[0]:15.2f} {sigma[1]:16.2f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    trials = {"Constrained": load_u_trajectories(args.constrained), "Normal": load_u_trajectories(args.normal)}
+    print(f"wrote {plot_z_trajectories(trials, args.out)}")
+    return 0
+
+
+def cmd_push(args: argparse.Namespace) -> int:
+    root = Path(args.root)
+    files = sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()
+                   and not p.relative_to(root).as_posix().startswith("images/"))
+    if args.dry_run:
+        print(f"would upload {len(files)} files from {root} to {args.repo_id}:")
+        for name in files:
+            print(f"  {name}")
+        return 0
+    dataset = LeRobotDataset(args.repo_id, root=root, video_backend=VIDEO_BACKEND)
+    dataset.push_to_hub(private=args.private, tags=["lerobot-fls", "surgical-robotics", "peg-transfer"])
+    print(f"pushed {len(files)} files to {args.repo_id}")
     return 0
 
 
@@ -80,11 +182,41 @@ def main(argv: list[str] | None = None) -> int:
     oracle.add_argument("--seed", type=int, default=0)
     oracle.add_argument("--json", help="also write the summary to this JSON file")
     oracle.set_defaults(func=cmd_oracle)
-    demo = sub.add_parser("demo", help="run the pipeline's demo: oracle episodes with videos under --out")
+    demo = sub.add_parser("demo", help="the whole pipeline with its default configuration, results under --out")
     demo.add_argument("--out", default="outputs/demo")
     demo.add_argument("--episodes", type=int, default=3)
     demo.add_argument("--seed", type=int, default=0)
     demo.set_defaults(func=cmd_demo)
+    exemplar = sub.add_parser("exemplar", help="one slow, careful demonstration -> phases -> constraints file + figure")
+    exemplar.add_argument("--out", required=True, help="constraints JSON to write (the figure goes beside it, .png)")
+    exemplar.add_argument("--seed", type=int, default=0)
+    exemplar.add_argument("--source-peg", type=int, default=0)
+    exemplar.set_defaults(func=cmd_exemplar)
+    collect_cmd = sub.add_parser("collect", help="demonstrations with (constrained) or without (normal) feedback")
+    collect_cmd.add_argument("--mode", choices=MODES, required=True)
+    collect_cmd.add_argument("--constraints", required=True, help="constraints file from `fls exemplar`")
+    collect_cmd.add_argument("--root", required=True, help="dataset folder (must not exist, unless --resume)")
+    collect_cmd.add_argument("--repo-id", required=True)
+    collect_cmd.add_argument("--episodes-per-peg", type=int, default=4)
+    collect_cmd.add_argument("--seed", type=int, default=0)
+    collect_cmd.add_argument("--keep-failures", action="store_true", help="also store failed demonstrations")
+    collect_cmd.add_argument("--resume", action="store_true", help="append to the dataset at --root")
+    collect_cmd.set_defaults(func=cmd_collect)
+    stats = sub.add_parser("stats", help="sigma_ave per arm (mm^2) of collected datasets")
+    stats.add_argument("--root", action="append", required=True, help="dataset folder (repeatable)")
+    stats.add_argument("--json", help="also write the table to this JSON file")
+    stats.set_defaults(func=cmd_stats)
+    plot = sub.add_parser("plot", help="z_ref trajectories per arm, Constrained beside Normal")
+    plot.add_argument("--constrained", required=True)
+    plot.add_argument("--normal", required=True)
+    plot.add_argument("--out", required=True, help="figure path (.png, .pdf or .svg)")
+    plot.set_defaults(func=cmd_plot)
+    push = sub.add_parser("push", help="upload a dataset and its sidecar to a hub with LeRobot's push_to_hub")
+    push.add_argument("--root", required=True)
+    push.add_argument("--repo-id", required=True)
+    push.add_argument("--private", action="store_true")
+    push.add_argument("--dry-run", action="store_true", help="list what would be uploaded, upload nothing")
+    push.set_defaults(func=cmd_push)
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) <= 0:
         parser.error("--episodes must be positive")

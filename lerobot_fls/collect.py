@@ -29,7 +29,8 @@ from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.errors import FLSError
 from lerobot_fls.phases import PhaseTracker, TransitionCondition, segment
 from lerobot_fls.plots import plot_exemplar
-from lerobot_fls.recording import DemonstrationWriter, dataset_features, task_string
+from lerobot_fls.recording import DemonstrationWriter, dataset_features
+from lerobot_fls.task import task_string
 from lerobot_fls.surgeon import FEEDBACK_NAMES, SimulatedSurgeon, SimulatedSurgeonConfig
 
 MODES = ("constrained", "normal")
@@ -40,6 +41,9 @@ SIDECAR_VERSION = 1
 EXEMPLAR_PHASE_NAMES = ("right_approach", "right_lower_grasp", "lift_carry", "left_approach", "left_lower_grasp",
                         "right_release", "carry_to_target", "insert_release", "return")
 K_P_N_PER_M = 300.0  # feedback gain: twice the hand's stiffness, so a violation shrinks to a third
+# Bounds widened by this on each side: where the ring hangs at the handover depends on how the right
+# forceps took it, so the left's grasp height varies by a few mm from the exemplar's.
+MARGIN_M = 0.002
 MAX_EPISODE_STEPS = 900  # 90 s: a demonstration that takes longer counts as failed
 EXTRA_FEATURES = {
     "phase": {"dtype": "int64", "shape": (1,), "names": None},
@@ -112,7 +116,8 @@ def _run_episode(env: PegTransferEnv, surgeon: SimulatedSurgeon, seed: int, sour
 
 
 def run_exemplar(out: str | Path, seed: int = 0, source_peg: int = 0, k_p_n_per_m: float = K_P_N_PER_M,
-                 condition: TransitionCondition | None = None) -> tuple[ConstraintSet, np.ndarray]:
+                 condition: TransitionCondition | None = None, margin_m: float = MARGIN_M
+                 ) -> tuple[ConstraintSet, np.ndarray]:
     """One exemplary demonstration -> constraints file at ``out`` and its phase figure beside it (.png).
 
     Returns the constraint set and the exemplar's u (T, 8). Raises ``FLSError`` if the demonstration
@@ -130,11 +135,11 @@ def run_exemplar(out: str | Path, seed: int = 0, source_peg: int = 0, k_p_n_per_
     phases = segment(demo.u, condition)
     names = EXEMPLAR_PHASE_NAMES if len(phases) == len(EXEMPLAR_PHASE_NAMES) else None
     constraint_set = ConstraintSet(
-        phases=extract_constraints(demo.u, phases, names=names),
+        phases=extract_constraints(demo.u, phases, names=names, margin_m=margin_m),
         exemplar_condition=condition,
         collection_n_stop=10,
         k_p_n_per_m=k_p_n_per_m,
-        metadata={"seed": seed, "source_peg": source_peg, "frames": int(len(demo.u)),
+        metadata={"seed": seed, "source_peg": source_peg, "frames": int(len(demo.u)), "margin_m": margin_m,
                   "operator": "simulated surgeon, exemplar preset",
                   "phase_names": "lerobot_fls.collect.EXEMPLAR_PHASE_NAMES" if names else "by index"},
     )

@@ -32,7 +32,7 @@ from lerobot_fls.errors import ActionError
 from lerobot_fls.layout import ARMS, BoardLayout
 from lerobot_fls.physics import JAW_CLOSED_M, JAW_OPEN_M, FLSPhysics
 from lerobot_fls.port_ik import PortIK
-from lerobot_fls.task import PLACED, StageTracker
+from lerobot_fls.task import PLACED, StageTracker, task_string
 
 CONTROL_PERIOD_S = 0.1
 IK_ITERATIONS = 10  # QP steps per control period: together they span 0.1 s of joint motion
@@ -151,6 +151,15 @@ class PegTransferEnv(gym.Env):
         stage = self.tracker.update(self.physics)
         terminated = stage == PLACED
         return self._observation(), float(stage), terminated, False, self._info()
+
+    @property
+    def task_description(self) -> str:
+        """The episode's instruction in words (``lerobot-eval`` passes it to language-conditioned policies)."""
+        return task_string(self.source_peg)
+
+    @property
+    def task(self) -> str:
+        return self.task_description
 
     def render(self) -> np.ndarray:
         """(render_height, render_width, 3) uint8 image of the overview camera."""

@@ -17,6 +17,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
 from lerobot_fls.oracle import ScriptedOracle
+from lerobot_fls.task import task_string
 
 FPS = round(1.0 / CONTROL_PERIOD_S)
 IMAGE_KEY = "observation.images.endoscope"
@@ -24,6 +25,7 @@ U_NAMES = ["left_tip_x_m", "left_tip_y_m", "left_tip_z_m", "right_tip_x_m", "rig
            "left_jaw_closed", "right_jaw_closed"]
 ROBOT_TYPE = "fls_dual_panda_forceps"
 VIDEO_CODEC = "h264"  # AV1 (LeRobot's default) is slow to encode on a CPU and unreadable by some OpenCV builds
+VIDEO_BACKEND = "pyav"  # torchcodec needs a system FFmpeg
 
 
 def dataset_features(image_size: tuple[int, int] = (128, 96),
@@ -39,20 +41,16 @@ def dataset_features(image_size: tuple[int, int] = (128, 96),
     return features
 
 
-def task_string(source_peg: int) -> str:
-    return f"transfer the ring from source peg {source_peg} to the target peg"
-
-
 class DemonstrationWriter:
     """Appends episodes to a LeRobotDataset at ``root`` (created, or resumed when ``resume``)."""
 
     def __init__(self, root: str | Path, repo_id: str, features: dict[str, dict], resume: bool = False) -> None:
         encoder = RGBEncoderConfig(vcodec=VIDEO_CODEC)
         if resume:
-            self.dataset = LeRobotDataset.resume(repo_id, root=root, rgb_encoder=encoder)
+            self.dataset = LeRobotDataset.resume(repo_id, root=root, rgb_encoder=encoder, video_backend=VIDEO_BACKEND)
         else:
             self.dataset = LeRobotDataset.create(repo_id, FPS, features, root=root, robot_type=ROBOT_TYPE,
-                                                 use_videos=True, rgb_encoder=encoder)
+                                                 use_videos=True, rgb_encoder=encoder, video_backend=VIDEO_BACKEND)
 
     def add_step(self, obs: dict[str, Any], action: np.ndarray, task: str, extra: dict[str, Any] | None = None) -> None:
         """One frame from an env observation (before the step) and the action taken at the step."""
@@ -102,7 +100,7 @@ def record_oracle_dataset(root: str | Path, repo_id: str, episodes: int, seed: i
     finally:
         writer.finalize()
         env.close()
-    return LeRobotDataset(repo_id, root=root, video_backend="pyav")
+    return LeRobotDataset(repo_id, root=root, video_backend=VIDEO_BACKEND)
 
 
 def load_u_trajectories(root: str | Path, repo_id: str = "local/dataset") -> list[np.ndarray]:
@@ -110,7 +108,7 @@ def load_u_trajectories(root: str | Path, repo_id: str = "local/dataset") -> lis
 
     Reads only the tabular data (no video decoding).
     """
-    dataset = LeRobotDataset(repo_id, root=root, video_backend="pyav")
+    dataset = LeRobotDataset(repo_id, root=root, video_backend=VIDEO_BACKEND)
     table = dataset.hf_dataset.select_columns(["episode_index", "observation.state", "action"]).with_format("numpy")
     episodes = np.asarray(table["episode_index"])
     states = np.stack(table["observation.state"])

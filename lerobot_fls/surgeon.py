@@ -10,7 +10,9 @@ backed off and tried again.
 It holds a haptic device per hand: the command u is the device position; the device follows the hand's
 intent through a first-order impedance model (stiffness ``hand_stiffness_n_per_m``, time constant
 ``device_time_constant_s``), so a feedback force F_z sent with ``send_feedback`` displaces the realized
-command by up to F_z / stiffness, softly, as on a real device. ``exemplar`` presets the paper's single
+command by up to F_z / stiffness, softly, as on a real device; under a sustained force the surgeon
+yields, its intent drifting the way it is pushed (``guidance_rate_per_s``), except after it saw a
+grasp end too high: then it holds its hand against the force until that grasp takes. ``exemplar`` presets the paper's single
 slow, careful demonstration. The interface is LeRobot's ``Teleoperator`` (``get_action``,
 ``send_feedback``), so a real input device can take its place.
 """
@@ -34,6 +36,7 @@ from lerobot_fls.recording import U_NAMES
 
 FEEDBACK_NAMES = ("left_force_z_n", "right_force_z_n")
 MAX_NUDGE_M = 0.003  # largest lateral correction the surgeon makes after one look
+MAX_GRIP_HEIGHT_FRACTION = 0.7  # jaw tips higher up the ring than this (of its height) make a grasp that slips
 
 
 @TeleoperatorConfig.register_subclass("fls_simulated_surgeon")
@@ -66,6 +69,9 @@ class SimulatedSurgeonConfig(TeleoperatorConfig):
     """Range of the distance back along the shaft from which a grasp is approached."""
     hand_stiffness_n_per_m: float = 150.0
     device_time_constant_s: float = 0.15
+    guidance_rate_per_s: float = 1.0
+    """How fast the surgeon yields to a sustained feedback force: its intended z drifts the way the force
+    pushes at this rate (and drifts back to its own plan at the same rate once the force is gone)."""
     max_force_n: float = 3.3
     """Force limit of the haptic device (3D Systems Touch: 3.3 N)."""
     max_grasp_attempts: int = 3
@@ -167,6 +173,8 @@ class SimulatedSurgeon(Teleoperator):
         self.intent = Intent({side: self.device[side].copy() for side in ARMS}, {side: False for side in ARMS})
         self.tremor = {side: np.zeros(3) for side in ARMS}
         self.force_z_n = np.zeros(2)
+        self.guidance_m = np.zeros(2)
+        self.overriding = {side: False for side in ARMS}
         self.grasp_attempts = {side: 0 for side in ARMS}
         self.failed = False
         self.done = False
@@ -182,11 +190,14 @@ class SimulatedSurgeon(Teleoperator):
         cfg = self.config
         alpha = 1.0 - np.exp(-CONTROL_PERIOD_S / cfg.device_time_constant_s)
         tremor_alpha = 0.5
+        adoption = cfg.guidance_rate_per_s * CONTROL_PERIOD_S
         for i, side in enumerate(ARMS):
             self.tremor[side] = ((1 - tremor_alpha) * self.tremor[side]
                                  + tremor_alpha * self.rng.normal(0.0, cfg.tremor_std_m * 1.7, 3))
-            push = np.array([0.0, 0.0, self.force_z_n[i] / cfg.hand_stiffness_n_per_m])
-            self.device[side] += alpha * (self.intent.tips[side] + self.tremor[side] + push - self.device[side])
+            push_m = 0.0 if self.overriding[side] else self.force_z_n[i] / cfg.hand_stiffness_n_per_m
+            self.guidance_m[i] += adoption * (push_m if push_m != 0.0 else -self.guidance_m[i])
+            offset = np.array([0.0, 0.0, push_m + self.guidance_m[i]])
+            self.device[side] += alpha * (self.intent.tips[side] + self.tremor[side] + offset - self.device[side])
         jaws = [float(self.intent.jaws[side]) for side in ARMS]
         return np.concatenate([self.device["left"], self.device["right"], jaws]).astype(np.float32)
 
@@ -195,6 +206,12 @@ class SimulatedSurgeon(Teleoperator):
         """(3,) error of one look at the monitor: small laterally, large in depth."""
         cfg = self.config
         return np.array([*self.rng.normal(0.0, cfg.lateral_noise_std_m, 2), self.rng.normal(0.0, cfg.depth_bias_std_m)])
+
+    def _grip_height_m(self, side: str) -> float:
+        """Height of ``side``'s jaw tips above the ring's bottom face, along the ring's axis (m)."""
+        physics = self.env.physics
+        bottom = physics.ring_pose()[:3] - 0.5 * self.env.layout.ring.height_m * physics.ring_axis()
+        return float(np.dot(physics.shaft(side).tip_m - bottom, physics.ring_axis()))
 
     def _holds(self, side: str) -> bool:
         """What the surgeon sees: both jaws of ``side`` around the ring."""
@@ -251,9 +268,10 @@ class SimulatedSurgeon(Teleoperator):
         """Approach a lug along the shaft (aim, pause), lower, close; retry while the grasp does not take."""
         physics, cfg = self.env.physics, self.config
         lug = lug_facing_port(physics, side)
+        correction = np.zeros(3)  # what the surgeon learnt from looking at its previous attempts
         while True:
             self.grasp_attempts[side] += 1
-            error = self._misjudgement()
+            error = self._misjudgement() + correction
             backoff = self.rng.uniform(*cfg.approach_backoff_m)
             yield from self._move({side: grasp_tip_m(physics, side, lug, self.geometry, backoff) + error})
             yield from self._aim_pause()
@@ -265,9 +283,16 @@ class SimulatedSurgeon(Teleoperator):
                 taken = physics.ring_pose()[2] > ring_z + 0.003 and self._holds(side)
             else:
                 taken = self._holds(side)
+            # The jaws around the lug but only by its top edge: a grasp that would slip. It sees how high.
+            too_high_m = self._grip_height_m(side) - MAX_GRIP_HEIGHT_FRACTION * self.env.layout.ring.height_m
+            taken &= too_high_m <= 0.0
             if taken or self.grasp_attempts[side] >= cfg.max_grasp_attempts:
                 self.failed |= not taken
+                self.overriding[side] = False
                 return
+            correction[2] -= max(too_high_m, 0.0)
+            # It saw the jaws end up too high: on the next attempts it holds its hand against the feedback.
+            self.overriding[side] |= too_high_m > 0.0
             yield from self._set_jaw(side, False)
             yield from self._move({side: retract_tip_m(physics, side, cfg.approach_backoff_m[1])})
 

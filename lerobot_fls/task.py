@@ -25,6 +25,11 @@ LIFTED, HANDED_OVER, PLACED = 1, 2, 3
 STAGE_NAMES = {0: "start", LIFTED: "lifted", HANDED_OVER: "handed_over", PLACED: "placed"}
 
 
+def task_string(source_peg: int) -> str:
+    """The instruction of an episode that starts on source peg ``source_peg`` (dataset task strings too)."""
+    return f"transfer the ring from source peg {source_peg} to the target peg"
+
+
 def _holds(contacts: set[str], side: str) -> bool:
     return {f"{side}_jaw_a", f"{side}_jaw_b"} <= contacts
 

@@ -119,6 +119,10 @@ def _check_rollout_through_lerobot(vec: gym.vector.VectorEnv, cfg: FLSEnvConfig,
         assert info["is_success"].shape == (n_envs,)
         assert not info["is_success"].any()
 
+    # lerobot-eval asks every sub-env for its task, in async workers too
+    assert list(vec.call("task_description")) == list(vec.call("task"))
+    assert all(task.startswith("transfer the ring from source peg") for task in vec.call("task_description"))
+
     frames = vec.call("render")
     assert len(frames) == n_envs
     for frame in frames:
