@@ -2,7 +2,7 @@
 
 VENV := .venv
 # Editable installs, in install order; extras in brackets. Add a folder here to install one more.
-DISTRIBUTIONS := .[test] envs
+DISTRIBUTIONS := .[test] envs policies[analysis]
 PYPROJECTS := $(foreach d,$(DISTRIBUTIONS),$(firstword $(subst [, ,$(d)))/pyproject.toml)
 STAMP := $(VENV)/.installed
 RUN_ENV := MUJOCO_GL=egl HF_HUB_OFFLINE=1

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot_fls.collect import MODES, collect, run_exemplar
 from lerobot_fls.constraints import ConstraintSet
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
+from lerobot_fls.errors import FLSError
 from lerobot_fls.oracle import EpisodeResult, run_oracle_episode
 from lerobot_fls.plots import plot_z_trajectories
 from lerobot_fls.recording import VIDEO_BACKEND, load_u_trajectories
@@ -220,7 +222,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) <= 0:
         parser.error("--episodes must be positive")
-    return args.func(args)
+    try:
+        return args.func(args)
+    except FLSError as error:  # bad input: say what is wrong, without a traceback
+        print(f"fls {args.command}: error: {error}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

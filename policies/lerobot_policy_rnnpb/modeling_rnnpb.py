@@ -1,0 +1,289 @@
+"""RNNPB policy: image autoencoder + LSTM with parametric bias, predicting (s_{t+1}, u_{t+1}).
+
+Shapes: B batch, T = ``sequence_length`` prediction steps, N_s latent, N_x state, N_u action,
+N_p parametric bias, D = N_s + N_x (the noised inputs z = (s, u)).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+from .configuration_rnnpb import RNNPBConfig
+
+if TYPE_CHECKING:
+    from lerobot.datasets import LeRobotDatasetMetadata
+
+EPISODE_INDEX = "episode_index"
+"""Batch key of each sample's episode (B,) int64: the row of the parametric-bias table."""
+PAD_SUFFIX = "_is_pad"
+"""``<key>_is_pad`` (B, T) bool marks frames past an episode's end, copies of its last frame."""
+
+RecurrentState = tuple[Tensor, Tensor]
+"""LSTM (h, c), each (lstm_layers, B, lstm_dim)."""
+
+
+def conv_output_size(size: int) -> int:
+    """Output length of a kernel-3, stride-2, padding-1 convolution along an axis of ``size`` pixels."""
+    return (size + 1) // 2
+
+
+class ImageAutoencoder(nn.Module):
+    """Convolutional autoencoder: (N, 3, H, W) in [0, 1] <-> latent (N, latent_dim) in (0, 1).
+
+    Encoder: ``len(channels)`` convolutions (kernel 3, stride 2), fully connected to ``hidden_dim``,
+    then to ``latent_dim``. Decoder: fully connected to ``hidden_dim`` and to the last feature map,
+    then the deconvolutions back to (3, H, W). Batch norm and ReLU on every layer except the
+    latent layer and the output layer, which end in a Sigmoid.
+    """
+
+    def __init__(self, image_size: tuple[int, int], channels: tuple[int, ...], hidden_dim: int,
+                 latent_dim: int) -> None:
+        super().__init__()
+        sizes = [tuple(image_size)]
+        for _ in channels:
+            sizes.append((conv_output_size(sizes[-1][0]), conv_output_size(sizes[-1][1])))
+        feature_shape = (channels[-1], *sizes[-1])
+        feature_dim = channels[-1] * sizes[-1][0] * sizes[-1][1]
+
+        encoder: list[nn.Module] = []
+        for c_in, c_out in zip((3, *channels[:-1]), channels, strict=True):
+            encoder += [nn.Conv2d(c_in, c_out, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU()]
+        encoder += [
+            nn.Flatten(),
+            nn.Linear(feature_dim, hidden_dim, bias=False), nn.BatchNorm1d(hidden_dim), nn.ReLU(),
+            nn.Linear(hidden_dim, latent_dim), nn.Sigmoid(),
+        ]
+        self.encoder = nn.Sequential(*encoder)
+
+        decoder: list[nn.Module] = [
+            nn.Linear(latent_dim, hidden_dim, bias=False), nn.BatchNorm1d(hidden_dim), nn.ReLU(),
+            nn.Linear(hidden_dim, feature_dim, bias=False), nn.BatchNorm1d(feature_dim), nn.ReLU(),
+            nn.Unflatten(1, feature_shape),
+        ]
+        # Deconvolution i undoes convolution i; output_padding restores odd/even sizes exactly.
+        c_outs = (3, *channels[:-1])
+        for i in reversed(range(len(channels))):
+            out_h, out_w = sizes[i]
+            in_h, in_w = sizes[i + 1]
+            padding = (out_h - 2 * in_h + 1, out_w - 2 * in_w + 1)
+            last = i == 0
+            decoder.append(nn.ConvTranspose2d(channels[i], c_outs[i], 3, stride=2, padding=1,
+                                              output_padding=padding, bias=last))
+            decoder += [nn.Sigmoid()] if last else [nn.BatchNorm2d(c_outs[i]), nn.ReLU()]
+        self.decoder = nn.Sequential(*decoder)
+
+    def encode(self, images: Tensor) -> Tensor:
+        """(N, 3, H, W) -> (N, latent_dim)."""
+        return self.encoder(images)
+
+    def decode(self, latent: Tensor) -> Tensor:
+        """(N, latent_dim) -> (N, 3, H, W)."""
+        return self.decoder(latent)
+
+
+def _tanh_mlp(dims: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for d_in, d_out in zip(dims[:-1], dims[1:], strict=True):
+        layers += [nn.Linear(d_in, d_out), nn.Tanh()]
+    return nn.Sequential(*layers)
+
+
+class RNNPBNetwork(nn.Module):
+    """Fully connected layers, stacked LSTM, fully connected layers; tanh on every fully connected layer.
+
+    (B, T, input_dim) -> (B, T, output_dim) in (-1, 1), with the LSTM state carried in and out.
+    """
+
+    def __init__(self, input_dim: int, output_dim: int, input_dims: tuple[int, ...], lstm_dim: int,
+                 lstm_layers: int, output_dims: tuple[int, ...]) -> None:
+        super().__init__()
+        self.input_layers = _tanh_mlp([input_dim, *input_dims])
+        self.lstm = nn.LSTM(input_dims[-1], lstm_dim, num_layers=lstm_layers, batch_first=True)
+        self.output_layers = _tanh_mlp([lstm_dim, *output_dims, output_dim])
+
+    def forward(self, x: Tensor, state: RecurrentState | None = None) -> tuple[Tensor, RecurrentState]:
+        hidden, state = self.lstm(self.input_layers(x), state)
+        return self.output_layers(hidden), state
+
+
+def step_difference_covariance(z: Tensor, valid: Tensor) -> tuple[Tensor, int]:
+    """Covariance of the step differences z[:, t+1] - z[:, t] over the pairs where both frames are valid.
+
+    z: (B, T, D); valid: (B, T) bool. Returns (D, D) (unbiased, zeros with fewer than 2 pairs) and
+    the number of pairs used.
+    """
+    pairs = valid[:, 1:] & valid[:, :-1]
+    diffs = (z[:, 1:] - z[:, :-1])[pairs]
+    n = diffs.shape[0]
+    if n < 2:
+        return z.new_zeros(z.shape[-1], z.shape[-1]), n
+    centred = diffs - diffs.mean(dim=0)
+    return centred.T @ centred / (n - 1), n
+
+
+def covariance_root(covariance: Tensor) -> Tensor:
+    """(D, D) R with R R^T = covariance, for a symmetric positive semi-definite (possibly singular) input."""
+    eigenvalues, eigenvectors = torch.linalg.eigh(covariance)
+    return eigenvectors * eigenvalues.clamp_min(0).sqrt()
+
+
+class RNNPBPolicy(PreTrainedPolicy):
+    """The paper's RNNPB imitation policy, closed loop: each step encodes the camera image to s_t,
+    reads u_t from ``observation.state``, and advances the LSTM by one step to predict u_{t+1}."""
+
+    config_class = RNNPBConfig
+    name = "rnnpb"
+
+    def __init__(self, config: RNNPBConfig, dataset_meta: LeRobotDatasetMetadata | None = None, **kwargs) -> None:
+        """``dataset_meta`` (passed by ``make_policy``) gives the number of training episodes, one
+        parametric bias each; without it ``config.num_train_episodes`` must be set (a checkpoint's is)."""
+        super().__init__(config)
+        config.validate_features()
+        if dataset_meta is not None:
+            if config.num_train_episodes not in (None, dataset_meta.total_episodes):
+                raise ValueError(
+                    f"the policy has parametric biases for {config.num_train_episodes} episodes, the dataset "
+                    f"has {dataset_meta.total_episodes}: train a new policy for a different dataset"
+                )
+            config.num_train_episodes = dataset_meta.total_episodes
+        if config.num_train_episodes is None:
+            raise ValueError("num_train_episodes is unknown: build the policy from a dataset (make_policy) "
+                             "or a checkpoint, or set config.num_train_episodes")
+        if config.execution_pb_episode is not None and config.execution_pb_episode >= config.num_train_episodes:
+            raise ValueError(f"execution_pb_episode={config.execution_pb_episode} is not a training episode "
+                             f"(0..{config.num_train_episodes - 1})")
+        self.config = config
+        self.state_dim = config.robot_state_feature.shape[0]
+        self.action_dim = config.action_feature.shape[0]
+        noised_dim = config.latent_dim + self.state_dim
+
+        self.autoencoder = ImageAutoencoder(config.image_size, config.conv_channels, config.ae_hidden_dim,
+                                            config.latent_dim)
+        self.rnn = RNNPBNetwork(noised_dim + config.pb_dim, config.latent_dim + self.action_dim,
+                                config.rnn_input_dims, config.lstm_dim, config.lstm_layers, config.rnn_output_dims)
+        # (num_train_episodes, N_p): p_k of training episode k, zero-initialized.
+        self.parametric_bias = nn.Parameter(torch.zeros(config.num_train_episodes, config.pb_dim))
+        # (D, D) moving estimate of Sigma, the covariance of the step differences of z = (s, u), and
+        # the number of training batches that have updated it.
+        self.register_buffer("noise_covariance", torch.zeros(noised_dim, noised_dim))
+        self.register_buffer("noise_covariance_batches", torch.zeros((), dtype=torch.long))
+        self._recurrent_state: RecurrentState | None = None
+        self.reset()
+
+    def get_optim_params(self) -> dict:
+        return self.parameters()
+
+    def reset(self) -> None:
+        """Forget the LSTM state; call at every env reset (lerobot-eval does)."""
+        self._recurrent_state = None
+
+    @property
+    def recurrent_state(self) -> RecurrentState | None:
+        """The LSTM (h, c) after the last ``select_action``, each (lstm_layers, B, lstm_dim); None after reset."""
+        return self._recurrent_state
+
+    def execution_pb(self) -> Tensor:
+        """(N_p,) the parametric bias used by ``select_action``, see ``RNNPBConfig.execution_pb``."""
+        if self.config.execution_pb is not None:
+            return self.parametric_bias.new_tensor(self.config.execution_pb)
+        if self.config.execution_pb_episode is not None:
+            return self.parametric_bias[self.config.execution_pb_episode].detach()
+        return self.parametric_bias.new_zeros(self.config.pb_dim)
+
+    def _resize(self, images: Tensor) -> Tensor:
+        """(N, 3, H, W) -> (N, 3, *config.image_size), the autoencoder's input size."""
+        if tuple(images.shape[-2:]) == tuple(self.config.image_size):
+            return images
+        return F.interpolate(images, size=tuple(self.config.image_size), mode="bilinear", antialias=True,
+                             align_corners=False)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """One closed-loop step: (B, 1, N_u) normalized u_{t+1} from the camera image (B, 3, H, W) and
+        ``observation.state`` (B, N_x). Advances the carried LSTM state."""
+        images = batch[self.config.camera_key]
+        state = batch[OBS_STATE]
+        n = images.shape[0]
+        if self._recurrent_state is not None and self._recurrent_state[0].shape[1] != n:
+            raise RuntimeError(
+                f"batch of {n} after a rollout of {self._recurrent_state[0].shape[1]}: call reset() between episodes"
+            )
+        latent = self.autoencoder.encode(self._resize(images))
+        pb = self.execution_pb().expand(n, -1)
+        x = torch.cat([latent, state, pb], dim=-1)[:, None]
+        prediction, self._recurrent_state = self.rnn(x, self._recurrent_state)
+        return prediction[:, :, self.config.latent_dim:]
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """(B, N_u) normalized action for the current observation; see ``predict_action_chunk``."""
+        return self.predict_action_chunk(batch)[:, 0]
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        """Training loss on sequences: images (B, T+1, 3, H, W), ``observation.state`` (B, T+1, N_x),
+        ``action`` (B, T, N_u), ``episode_index`` (B,), and their ``*_is_pad`` masks. The batch is not modified.
+
+        In training mode, also updates the noise covariance and adds input noise.
+        """
+        key = self.config.camera_key
+        images, state, action = batch[key], batch[OBS_STATE], batch[ACTION]
+        steps = self.config.sequence_length
+        if images.ndim != 5 or images.shape[1] != steps + 1 or action.shape[1] != steps:
+            raise ValueError(
+                f"forward needs sequences of {steps + 1} observations and {steps} actions (the config's delta "
+                f"indices), got {key} {tuple(images.shape)} and {ACTION} {tuple(action.shape)}"
+            )
+        episodes = batch[EPISODE_INDEX].reshape(-1)
+        if episodes.min() < 0 or episodes.max() >= self.config.num_train_episodes:
+            raise ValueError(f"episode_index outside 0..{self.config.num_train_episodes - 1}: the dataset "
+                             "is not the one the policy was built for")
+        obs_valid = ~(batch[f"{key}{PAD_SUFFIX}"] | batch[f"{OBS_STATE}{PAD_SUFFIX}"])  # (B, T+1)
+        action_valid = ~batch[f"{ACTION}{PAD_SUFFIX}"]  # (B, T)
+        b = images.shape[0]
+
+        frames = self._resize(images.flatten(0, 1))
+        latent_flat = self.autoencoder.encode(frames)
+        reconstruction_error = F.mse_loss(self.autoencoder.decode(latent_flat), frames, reduction="none")
+        frame_valid = obs_valid.reshape(-1).to(frames.dtype)
+        reconstruction_loss = (reconstruction_error.mean(dim=(1, 2, 3)) * frame_valid).sum() / frame_valid.sum()
+
+        latent = latent_flat.detach().reshape(b, steps + 1, -1)
+        z = torch.cat([latent, state], dim=-1)  # (B, T+1, D)
+        inputs = z[:, :-1]
+        if self.training:
+            self._update_noise_covariance(z, obs_valid)
+            noise = torch.randn_like(inputs) @ covariance_root(self.noise_covariance).T
+            inputs = inputs + self.config.noise_scale * noise
+        pb = self.parametric_bias[episodes][:, None].expand(-1, steps, -1)
+        prediction, _ = self.rnn(torch.cat([inputs, pb], dim=-1))
+
+        n_s = self.config.latent_dim
+        latent_error = ((prediction[..., :n_s] - latent[:, 1:]) ** 2).sum(-1) * obs_valid[:, 1:]
+        action_error = ((prediction[..., n_s:] - action) ** 2).sum(-1) * action_valid
+        latent_count = obs_valid[:, 1:].sum() * n_s
+        action_count = action_valid.sum() * self.action_dim
+        prediction_loss = (latent_error.sum() + action_error.sum()) / (latent_count + action_count)
+        loss = prediction_loss + self.config.reconstruction_weight * reconstruction_loss
+        return loss, {
+            "prediction_loss": prediction_loss.item(),
+            "latent_loss": (latent_error.sum() / latent_count.clamp_min(1)).item(),
+            "action_loss": (action_error.sum() / action_count.clamp_min(1)).item(),
+            "reconstruction_loss": reconstruction_loss.item(),
+        }
+
+    @torch.no_grad()
+    def _update_noise_covariance(self, z: Tensor, valid: Tensor) -> None:
+        """Moves ``noise_covariance`` towards this batch's step-difference covariance of z (B, T+1, D)."""
+        covariance, n_pairs = step_difference_covariance(z, valid)
+        if n_pairs < 2:
+            return
+        momentum = 1.0 if self.noise_covariance_batches == 0 else self.config.noise_covariance_momentum
+        self.noise_covariance.lerp_(covariance, momentum)
+        self.noise_covariance_batches += 1

@@ -1,0 +1,157 @@
+"""Constrained data collection end to end: exemplar -> constraints -> datasets, resume, bad input."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import torch
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_fls.collect import (
+    EXEMPLAR_PHASE_NAMES,
+    SIDECAR,
+    CollectionError,
+    collect,
+    run_exemplar,
+)
+from lerobot_fls.constraints import ConstraintsError, ConstraintSet
+from lerobot_fls.recording import IMAGE_KEY, VIDEO_BACKEND, load_u_trajectories
+
+
+@pytest.fixture(scope="module")
+def exemplar(tmp_path_factory):
+    path = tmp_path_factory.mktemp("exemplar") / "constraints.json"
+    constraint_set, u = run_exemplar(path, seed=0)
+    return path, constraint_set, u
+
+
+def test_exemplar_splits_into_the_documented_phases(exemplar):
+    path, constraint_set, u = exemplar
+    assert [p.name for p in constraint_set.phases] == list(EXEMPLAR_PHASE_NAMES)
+    assert constraint_set.expected_triggers == ("still", "right_jaw_closed", "still", "still", "left_jaw_closed",
+                                                "right_jaw_opened", "still", "left_jaw_opened", "end")
+    assert ConstraintSet.load(path).to_json_dict() == constraint_set.to_json_dict()
+    assert path.with_suffix(".png").stat().st_size > 10_000
+    lower = constraint_set.phases[1].z_bounds_m[1]  # right arm while lowering to the grasp
+    assert lower[0] < 0.008 < 0.012 < lower[1], "the right grasp band spans the descent onto the ring"
+
+
+def _collect(tmp_path, constraints, mode, name, **kwargs):
+    return collect(mode, constraints, tmp_path / name, f"local/{name}", progress=False, **kwargs)
+
+
+def test_collection_writes_a_lerobot_dataset_with_phases_bounds_and_forces(tmp_path, exemplar):
+    path, constraints, _ = exemplar
+    report = _collect(tmp_path, constraints, "constrained", "constrained", episodes_per_peg=1, seed=3)
+    assert report.kept == 3 and len(report.episodes) == 3
+    dataset = LeRobotDataset("local/constrained", root=tmp_path / "constrained", video_backend=VIDEO_BACKEND)
+    assert dataset.num_episodes == 3 and dataset.fps == 10
+    item = dataset[10]
+    assert item[IMAGE_KEY].shape == (3, 96, 128)
+    assert item["task"].startswith("transfer the ring from source peg")
+    table = dataset.hf_dataset.with_format("numpy")
+    phases = np.asarray(table["phase"]).reshape(-1)
+    assert phases.min() == 0 and phases.max() == len(constraints.phases) - 1
+    bounds = np.stack(table["z_bounds"])
+    np.testing.assert_allclose(bounds, np.stack([constraints.bounds_for(int(p)).reshape(4) for p in phases]),
+                               atol=1e-6)
+    forces = np.stack(table["feedback_force_z"])
+    assert np.abs(forces).max() > 0.05, "constrained collection must push the surgeon at some point"
+    sidecar = json.loads((tmp_path / "constrained" / SIDECAR).read_text())
+    assert sidecar["mode"] == "constrained" and sidecar["constraints"] == constraints.to_json_dict()
+    assert sorted(e["source_peg"] for e in sidecar["episodes"]) == [0, 1, 2]
+    card = (tmp_path / "constrained" / "README.md").read_text()
+    assert "feedback_force_z" in card and "constrained" in card
+
+
+def test_normal_collection_applies_no_force_and_is_deterministic(tmp_path, exemplar):
+    _, constraints, _ = exemplar
+    runs = []
+    for name in ("normal_a", "normal_b"):
+        _collect(tmp_path, constraints, "normal", name, episodes_per_peg=1, seed=5)
+        dataset = LeRobotDataset(f"local/{name}", root=tmp_path / name, video_backend=VIDEO_BACKEND)
+        table = dataset.hf_dataset.with_format("numpy")
+        assert np.all(np.stack(table["feedback_force_z"]) == 0.0)
+        runs.append((load_u_trajectories(tmp_path / name), torch.stack([dataset[i][IMAGE_KEY] for i in (0, 50)])))
+    (u_a, images_a), (u_b, images_b) = runs
+    for a, b in zip(u_a, u_b, strict=True):
+        np.testing.assert_array_equal(a, b)
+    torch.testing.assert_close(images_a, images_b)
+
+
+def test_resume_appends_and_a_finished_root_is_not_overwritten(tmp_path, exemplar):
+    _, constraints, _ = exemplar
+    _collect(tmp_path, constraints, "normal", "resumed", episodes_per_peg=1, seed=7)
+    with pytest.raises(CollectionError, match="already exists"):
+        _collect(tmp_path, constraints, "normal", "resumed", episodes_per_peg=2, seed=7)
+    with pytest.raises(CollectionError, match="normal demonstrations, not constrained"):
+        _collect(tmp_path, constraints, "constrained", "resumed", episodes_per_peg=2, seed=7, resume=True)
+    report = _collect(tmp_path, constraints, "normal", "resumed", episodes_per_peg=2, seed=7, resume=True)
+    assert report.kept == 3
+    dataset = LeRobotDataset("local/resumed", root=tmp_path / "resumed", video_backend=VIDEO_BACKEND)
+    assert dataset.num_episodes == 6
+    assert sorted(dataset.hf_dataset.unique("episode_index")) == list(range(6))  # no index gaps
+    sidecar = json.loads((tmp_path / "resumed" / SIDECAR).read_text())
+    assert [e["episode_index"] for e in sidecar["episodes"]] == list(range(6))
+
+
+def test_resume_refuses_a_dataset_of_another_schema(tmp_path, exemplar):
+    from lerobot_fls.recording import record_oracle_dataset
+
+    _, constraints, _ = exemplar
+    record_oracle_dataset(tmp_path / "oracle", "local/oracle", episodes=1)
+    before = sorted(p.name for p in (tmp_path / "oracle").rglob("*"))
+    with pytest.raises(CollectionError, match="another schema"):
+        _collect(tmp_path, constraints, "normal", "oracle", resume=True)
+    assert sorted(p.name for p in (tmp_path / "oracle").rglob("*")) == before  # nothing written
+
+
+def test_malformed_constraints_file_is_a_clear_error_and_writes_nothing(tmp_path):
+    bad = tmp_path / "constraints.json"
+    bad.write_text('{"format": "lerobot_fls.constraints", "version": 1, "phases": []}')
+    root = tmp_path / "dataset"
+    result = subprocess.run([sys.executable, "-m", "lerobot_fls.cli", "collect", "--mode", "normal",
+                             "--constraints", str(bad), "--root", str(root), "--repo-id", "local/x"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 2
+    assert "constraints.json" in result.stderr and "transition_condition" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not root.exists()
+    with pytest.raises(ConstraintsError):
+        ConstraintSet.load(bad)
+
+
+def test_interrupted_collection_keeps_every_finished_episode(tmp_path, exemplar):
+    path, _, _ = exemplar
+    root = tmp_path / "interrupted"
+    script = textwrap.dedent(f"""
+        from lerobot_fls.collect import collect
+        from lerobot_fls.constraints import ConstraintSet
+        collect("normal", ConstraintSet.load({str(path)!r}), {str(root)!r}, "local/interrupted",
+                episodes_per_peg=4, seed=1, progress=False)
+    """)
+    process = subprocess.Popen([sys.executable, "-c", script], env=os.environ | {"MUJOCO_GL": "egl"})
+    sidecar = root / SIDECAR
+    try:
+        for _ in range(600):  # wait until two episodes are saved, then kill it mid-episode
+            if sidecar.exists() and len(json.loads(sidecar.read_text() or "{}").get("episodes", [])) >= 2:
+                break
+            try:
+                process.wait(timeout=0.5)
+                pytest.fail("the collection ended before it could be interrupted")
+            except subprocess.TimeoutExpired:
+                pass
+        process.send_signal(signal.SIGTERM)
+        process.wait(timeout=120)
+    finally:
+        process.kill()
+    kept = json.loads(sidecar.read_text())["episodes"]
+    assert 2 <= len(kept) < 12
+    dataset = LeRobotDataset("local/interrupted", root=root, video_backend=VIDEO_BACKEND)
+    assert dataset.num_episodes == len(kept)
+    dataset[dataset.num_frames - 1]  # the last frame decodes

@@ -1,0 +1,379 @@
+"""The RNNPB policy plugin: config, model, training loss, noise, parametric bias, recurrent state,
+checkpoints and processors, on a tiny dataset of scripted-oracle episodes."""
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.datasets.factory import resolve_delta_timestamps
+from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+from lerobot.policies.factory import get_policy_class, make_policy, make_policy_config, make_pre_post_processors
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+from torch import nn
+from torch.utils.data import default_collate
+
+from lerobot_fls.recording import record_oracle_dataset
+from lerobot_policy_rnnpb import BinarizeActionProcessorStep, RNNPBConfig, RNNPBPolicy
+from lerobot_policy_rnnpb.modeling_rnnpb import ImageAutoencoder, covariance_root, step_difference_covariance
+from lerobot_policy_rnnpb.processor_rnnpb import check_dataset_stats
+
+REPO_ID = "local/rnnpb_tiny"
+CAMERA = f"{OBS_IMAGES}.endoscope"
+STEPS = 6  # sequence_length of the small configs: short windows keep the tests fast
+
+
+@pytest.fixture(scope="module")
+def dataset_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rnnpb_policy") / "data"
+    record_oracle_dataset(root, REPO_ID, episodes=2, seed=0)
+    return root
+
+
+@pytest.fixture(scope="module")
+def meta(dataset_root) -> LeRobotDatasetMetadata:
+    meta = LeRobotDatasetMetadata(REPO_ID, root=dataset_root)
+    assert meta.total_episodes == 2, "the oracle should succeed on both seeds"
+    return meta
+
+
+def small_config(**overrides) -> RNNPBConfig:
+    return RNNPBConfig(device="cpu", sequence_length=STEPS, **overrides)
+
+
+def make_batch(meta, root, cfg: RNNPBConfig, episodes: list[int] | None = None) -> dict:
+    """Preprocessed batch: the first, a middle and the last two frames of each episode (the last ones
+    padded past the episode's end)."""
+    dataset = LeRobotDataset(REPO_ID, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta),
+                             video_backend="pyav")
+    indices = []
+    for ep in episodes if episodes is not None else range(meta.total_episodes):
+        start, end = meta.episodes["dataset_from_index"][ep], meta.episodes["dataset_to_index"][ep]
+        indices += [start, (start + end) // 2, end - 2, end - 1]
+    preprocessor, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
+    return preprocessor(default_collate([dataset[i] for i in indices]))
+
+
+def observation(n: int, seed: int = 0) -> dict[str, torch.Tensor]:
+    """A normalized env-style observation batch: image (n, 3, 96, 128), state (n, 8)."""
+    g = torch.Generator().manual_seed(seed)
+    return {CAMERA: torch.rand(n, 3, 96, 128, generator=g), OBS_STATE: torch.rand(n, 8, generator=g) * 2 - 1}
+
+
+@pytest.fixture(scope="module")
+def batch(meta, dataset_root) -> dict:
+    return make_batch(meta, dataset_root, small_config())
+
+
+def test_default_config_builds_the_papers_network(meta):
+    cfg = make_policy_config("rnnpb", device="cpu")
+    assert get_policy_class("rnnpb") is RNNPBPolicy
+    policy = make_policy(cfg, ds_meta=meta)
+    assert isinstance(policy, RNNPBPolicy)
+    assert cfg.num_train_episodes == meta.total_episodes
+    assert cfg.observation_delta_indices == list(range(33)) and cfg.action_delta_indices == list(range(32))
+
+    convs = [m for m in policy.autoencoder.encoder if isinstance(m, nn.Conv2d)]
+    assert len(convs) == 5 and all(c.kernel_size == (3, 3) and c.stride == (2, 2) for c in convs)
+    fc = [m.out_features for m in policy.autoencoder.encoder if isinstance(m, nn.Linear)]
+    assert fc == [1024, 12]
+    assert isinstance(policy.autoencoder.encoder[-1], nn.Sigmoid)
+    assert isinstance(policy.autoencoder.decoder[-1], nn.Sigmoid)
+    assert isinstance(policy.autoencoder.decoder[-2], nn.ConvTranspose2d), "no batch norm on the output layer"
+    images = torch.rand(4, 3, 96, 128)
+    policy.eval()
+    assert policy.autoencoder.encode(images).shape == (4, 12)
+    assert policy.autoencoder.decode(policy.autoencoder.encode(images)).shape == images.shape
+
+    n_s, n_u, n_p = 12, 8, 4
+    linear = [(m.in_features, m.out_features) for m in policy.rnn.modules() if isinstance(m, nn.Linear)]
+    assert linear == [(n_u + n_s + n_p, 500), (500, 300), (300, 100),
+                      (100, 100), (100, 300), (300, 500), (500, n_u + n_s)]
+    assert (policy.rnn.lstm.input_size, policy.rnn.lstm.hidden_size, policy.rnn.lstm.num_layers) == (100, 100, 2)
+    assert all(isinstance(m, nn.Tanh) for m in list(policy.rnn.output_layers)[1::2])
+    assert policy.parametric_bias.shape == (meta.total_episodes, n_p)
+    assert torch.count_nonzero(policy.parametric_bias) == 0
+
+
+def test_autoencoder_restores_odd_image_sizes():
+    autoencoder = ImageAutoencoder((45, 61), (4, 8, 8), hidden_dim=32, latent_dim=5).eval()
+    images = torch.rand(2, 3, 45, 61)
+    latent = autoencoder.encode(images)
+    assert latent.shape == (2, 5) and bool(((latent > 0) & (latent < 1)).all())
+    assert autoencoder.decode(latent).shape == images.shape
+
+
+def test_forward_and_backward_on_the_dataset(meta, dataset_root, batch):
+    policy = make_policy(small_config(), ds_meta=meta)
+    policy.train()
+    loss, info = policy(batch)
+    assert loss.ndim == 0 and torch.isfinite(loss)
+    assert set(info) == {"prediction_loss", "latent_loss", "action_loss", "reconstruction_loss"}
+    assert all(isinstance(v, float) and np.isfinite(v) for v in info.values())
+    loss.backward()
+    for name, p in policy.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+    for module in (policy.autoencoder.encoder, policy.autoencoder.decoder, policy.rnn):
+        assert any(p.grad.abs().sum() > 0 for p in module.parameters())
+    assert policy.parametric_bias.grad.abs().sum() > 0
+    assert policy.noise_covariance_batches == 1
+
+
+def test_images_of_another_size_are_resized(meta, dataset_root):
+    cfg = small_config(image_size=(48, 64))
+    policy = make_policy(cfg, ds_meta=meta)
+    loss, _ = policy(make_batch(meta, dataset_root, cfg, episodes=[0]))
+    assert torch.isfinite(loss)
+    policy.eval()
+    assert policy.select_action(observation(2)).shape == (2, 8)
+
+
+def test_parametric_bias_gradient_reaches_only_the_batch_episodes(meta, dataset_root):
+    cfg = small_config()
+    policy = make_policy(cfg, ds_meta=meta)
+    for episode in range(meta.total_episodes):
+        policy.zero_grad()
+        loss, _ = policy(make_batch(meta, dataset_root, cfg, episodes=[episode]))
+        loss.backward()
+        grad = policy.parametric_bias.grad
+        assert grad[episode].abs().sum() > 0
+        others = [k for k in range(meta.total_episodes) if k != episode]
+        assert torch.count_nonzero(grad[others]) == 0
+
+
+def test_step_difference_covariance_of_a_known_sequence():
+    increments = torch.tensor([[1.0, 0.0], [-1.0, 2.0], [3.0, 1.0], [0.5, -1.0]])
+    z = torch.cat([torch.zeros(1, 2), increments.cumsum(0)])[None]  # (1, 5, 2)
+    padded = torch.cat([z, torch.full((1, 2, 2), 1e6)], dim=1)  # two padded frames of garbage
+    valid = torch.tensor([[True] * 5 + [False] * 2])
+    covariance, n = step_difference_covariance(torch.cat([padded, padded + 1]), torch.cat([valid, valid]))
+    assert n == 8
+    expected = torch.from_numpy(np.cov(torch.cat([increments, increments]).numpy().T)).float()
+    torch.testing.assert_close(covariance, expected)
+    zero, n = step_difference_covariance(z[:, :2], torch.ones(1, 2, dtype=torch.bool))
+    assert n == 1 and torch.count_nonzero(zero) == 0
+
+
+def test_noise_root_reproduces_a_singular_covariance():
+    a = torch.tensor([[1.0, 2.0, 0.0], [0.5, -1.0, 0.0]])
+    sigma = a.T @ a  # rank 2, the third dimension never moves
+    root = covariance_root(sigma)
+    torch.testing.assert_close(root @ root.T, sigma, atol=1e-5, rtol=1e-5)
+    g = torch.Generator().manual_seed(0)
+    samples = 0.3 * torch.randn(200_000, 3, generator=g) @ root.T
+    torch.testing.assert_close(torch.cov(samples.T), 0.09 * sigma, atol=5e-3, rtol=2e-2)
+    assert torch.count_nonzero(samples[:, 2]) == 0
+
+
+def test_training_updates_the_noise_covariance_from_the_batch(meta, batch):
+    policy = make_policy(small_config(), ds_meta=meta)
+    policy.train()
+    frames = batch[CAMERA].flatten(0, 1)
+    with torch.no_grad():
+        latent = policy.autoencoder.encode(frames).reshape(*batch[CAMERA].shape[:2], -1)
+    z = torch.cat([latent, batch[OBS_STATE]], dim=-1)
+    valid = ~(batch[f"{CAMERA}_is_pad"] | batch[f"{OBS_STATE}_is_pad"])
+    first, _ = step_difference_covariance(z, valid)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-2)
+    policy(batch)[0].backward()
+    optimizer.step()
+    torch.testing.assert_close(policy.noise_covariance, first)
+    with torch.no_grad():
+        latent = policy.autoencoder.encode(frames).reshape(*batch[CAMERA].shape[:2], -1)
+    second, _ = step_difference_covariance(torch.cat([latent, batch[OBS_STATE]], dim=-1), valid)
+    policy(batch)
+    torch.testing.assert_close(policy.noise_covariance, torch.lerp(first, second, 0.05))
+    assert policy.noise_covariance_batches == 2
+
+    policy.eval()  # validation: no update, no noise
+    before = policy.noise_covariance.clone()
+    assert policy(batch)[0] == policy(batch)[0]
+    assert torch.equal(policy.noise_covariance, before) and policy.noise_covariance_batches == 2
+
+
+def test_forward_and_select_action_leave_the_batch_unchanged(meta, batch):
+    policy = make_policy(small_config(), ds_meta=meta)
+    original = copy.deepcopy(batch)
+    policy.train()
+    policy(batch)[0].backward()
+    policy.eval()
+    policy(batch)
+    obs = observation(2)
+    obs_original = copy.deepcopy(obs)
+    policy.select_action(obs)
+    for before, after in ((original, batch), (obs_original, obs)):
+        assert before.keys() == after.keys()
+        for key, value in before.items():
+            if isinstance(value, torch.Tensor):
+                assert after[key].dtype == value.dtype and torch.equal(after[key], value), key
+            else:
+                assert after[key] == value, key
+
+
+def test_padded_frames_do_not_reach_the_loss(meta, batch):
+    obs_pad, action_pad = batch[f"{CAMERA}_is_pad"], batch[f"{ACTION}_is_pad"]
+    assert obs_pad.any() and not obs_pad.all() and action_pad.any() and not action_pad.all()
+    assert not obs_pad[:, 0].any(), "the sampled frame itself is never padding"
+    policy = make_policy(small_config(), ds_meta=meta).eval()
+    perturbed = dict(batch)
+    perturbed[ACTION] = torch.where(action_pad[..., None], 5.0, batch[ACTION])
+    perturbed[OBS_STATE] = torch.where(obs_pad[..., None], -5.0, batch[OBS_STATE])
+    perturbed[CAMERA] = torch.where(obs_pad[..., None, None, None], 1.0 - batch[CAMERA], batch[CAMERA])
+    loss, info = policy(batch)
+    loss_perturbed, info_perturbed = policy(perturbed)
+    torch.testing.assert_close(loss_perturbed, loss, rtol=0, atol=1e-6)
+    assert info_perturbed == pytest.approx(info, abs=1e-6)
+
+
+def test_pad_masks_survive_an_episode_filter(meta, dataset_root):
+    """lerobot #2610: delta timestamps with ``episodes=`` once marked every frame as padding."""
+    cfg = small_config()
+    dataset = LeRobotDataset(REPO_ID, root=dataset_root, episodes=[1], video_backend="pyav",
+                             delta_timestamps=resolve_delta_timestamps(cfg, meta))
+    first, last = dataset[0], dataset[len(dataset) - 1]
+    assert int(first["episode_index"]) == 1 and int(first["frame_index"]) == 0
+    assert not first[f"{CAMERA}_is_pad"].any() and not first[f"{ACTION}_is_pad"].any()
+    assert last[f"{CAMERA}_is_pad"].tolist() == [False] + [True] * STEPS
+    assert last[f"{ACTION}_is_pad"].tolist() == [False] + [True] * (STEPS - 1)
+
+
+def test_reset_clears_the_recurrent_state_and_it_follows_the_eval_batch(meta):
+    policy = make_policy(small_config(), ds_meta=meta).eval()
+    obs = observation(3)
+    assert policy.recurrent_state is None
+    first = policy.select_action(obs)
+    h, c = policy.recurrent_state
+    assert first.shape == (3, 8) and h.shape == c.shape == (2, 3, 100)
+    second = policy.select_action(obs)
+    assert not torch.equal(first, second), "the LSTM state is carried from call to call"
+    with pytest.raises(RuntimeError, match="reset"):
+        policy.select_action(observation(2))
+    policy.reset()
+    assert policy.recurrent_state is None
+    assert torch.equal(policy.select_action(obs), first)
+    policy.reset()
+    assert policy.predict_action_chunk(observation(2)).shape == (2, 1, 8)
+
+
+def test_execution_pb_choices(meta, batch):
+    policy = make_policy(small_config(), ds_meta=meta)
+    with torch.no_grad():
+        policy.parametric_bias.copy_(torch.arange(8.0).reshape(2, 4))
+    assert torch.equal(policy.execution_pb(), torch.zeros(4))
+    policy.config.execution_pb_episode = 1
+    assert torch.equal(policy.execution_pb(), torch.tensor([4.0, 5.0, 6.0, 7.0]))
+    policy.config.execution_pb_episode = None
+    policy.config.execution_pb = [0.5, 0.0, -0.5, 1.0]
+    assert torch.equal(policy.execution_pb(), torch.tensor([0.5, 0.0, -0.5, 1.0]))
+    with pytest.raises(ValueError, match="not a training episode"):
+        make_policy(small_config(execution_pb_episode=2), ds_meta=meta)
+
+
+def test_save_and_load_round_trip_is_exact(meta, batch, tmp_path):
+    cfg = small_config(execution_pb_episode=1)
+    policy = make_policy(cfg, ds_meta=meta)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    policy.train()
+    for _ in range(2):
+        policy(batch)[0].backward()
+        optimizer.step()
+        optimizer.zero_grad()
+    assert torch.count_nonzero(policy.parametric_bias) > 0
+    policy.save_pretrained(tmp_path)
+    preprocessor, postprocessor = make_pre_post_processors(cfg, dataset_stats=meta.stats)
+    preprocessor.save_pretrained(tmp_path)
+    postprocessor.save_pretrained(tmp_path)
+
+    loaded = RNNPBPolicy.from_pretrained(tmp_path)
+    assert loaded.config.num_train_episodes == meta.total_episodes
+    assert loaded.config.execution_pb_episode == 1
+    original, restored = policy.state_dict(), loaded.state_dict()
+    assert original.keys() == restored.keys()
+    for key in original:
+        assert torch.equal(original[key], restored[key]), key
+
+    loaded_pre, loaded_post = make_pre_post_processors(loaded.config, pretrained_path=str(tmp_path))
+    assert any(isinstance(step, BinarizeActionProcessorStep) for step in loaded_post.steps)
+    policy.eval()
+    policy.reset()
+    mean_state = torch.from_numpy(meta.stats[OBS_STATE]["mean"]).float()
+    raw = {CAMERA: torch.rand(2, 3, 96, 128), OBS_STATE: mean_state.repeat(2, 1)}
+    for _ in range(3):
+        a = postprocessor(policy.select_action(preprocessor(dict(raw))))
+        b = loaded_post(loaded.select_action(loaded_pre(dict(raw))))
+        assert torch.equal(a, b)
+    assert set(torch.unique(a[:, 6:]).tolist()) <= {0.0, 1.0}
+
+
+def test_binarize_step_thresholds_only_its_dims():
+    step = BinarizeActionProcessorStep(indices=[6, 7], threshold=0.5)
+    action = torch.tensor([[0.01, -0.02, 0.03, 0.04, 0.05, 0.06, 0.49, 0.51]])
+    before = action.clone()
+    out = step.action(action)
+    assert torch.equal(out, torch.tensor([[0.01, -0.02, 0.03, 0.04, 0.05, 0.06, 0.0, 1.0]]))
+    assert torch.equal(action, before)
+    assert torch.equal(BinarizeActionProcessorStep().action(action), action)
+
+
+def test_processors_refuse_missing_or_mismatched_stats(meta):
+    cfg = small_config()
+    make_policy(cfg, ds_meta=meta)  # fills the features
+    with pytest.raises(ValueError, match="needs the dataset statistics"):
+        make_pre_post_processors(cfg, dataset_stats=None)
+    stats = copy.deepcopy(meta.stats)
+    del stats[ACTION]["max"]
+    with pytest.raises(ValueError, match=ACTION):
+        check_dataset_stats(cfg, stats)
+    stats = copy.deepcopy(meta.stats)
+    stats[OBS_STATE]["min"] = stats[OBS_STATE]["min"][:6]
+    with pytest.raises(ValueError, match="shape"):
+        check_dataset_stats(cfg, stats)
+    check_dataset_stats(cfg, meta.stats)
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [{"n_obs_steps": 2}, {"sequence_length": 0}, {"pb_dim": 0}, {"conv_channels": ()}, {"image_size": (96,)},
+     {"execution_pb": [0.0, 0.0]}, {"execution_pb": [0.0] * 4, "execution_pb_episode": 0},
+     {"execution_pb_episode": 3, "num_train_episodes": 3}, {"noise_covariance_momentum": 0.0},
+     {"noise_scale": -0.1}, {"binary_action_indices": (6, 6)}, {"optimizer_lr": 0.0}],
+    ids=str,
+)
+def test_invalid_config_raises(overrides):
+    with pytest.raises(ValueError):
+        RNNPBConfig(device="cpu", **overrides)
+
+
+WRIST = f"{OBS_IMAGES}.wrist"
+ACTION_FEATURES = {ACTION: PolicyFeature(FeatureType.ACTION, (8,))}
+
+
+def _features(**extra: PolicyFeature) -> dict[str, PolicyFeature]:
+    """The FLS inputs (endoscope, state) plus ``extra``."""
+    camera = PolicyFeature(FeatureType.VISUAL, (3, 96, 128))
+    return {CAMERA: camera, OBS_STATE: PolicyFeature(FeatureType.STATE, (8,)), **extra}
+
+
+@pytest.mark.parametrize(
+    ("inputs", "overrides", "match"),
+    [
+        (_features(**{WRIST: PolicyFeature(FeatureType.VISUAL, (3, 96, 128))}), {}, "image_key"),
+        (_features(), {"image_key": WRIST}, "not a camera"),
+        ({CAMERA: PolicyFeature(FeatureType.VISUAL, (3, 96, 128))}, {}, OBS_STATE),
+        (_features(), {"binary_action_indices": (8,)}, "out of range"),
+    ],
+    ids=["two cameras", "unknown camera", "no state", "binary index"],
+)
+def test_validate_features_names_the_fix(inputs, overrides, match):
+    cfg = RNNPBConfig(device="cpu", input_features=inputs, output_features=ACTION_FEATURES, **overrides)
+    with pytest.raises(ValueError, match=match):
+        cfg.validate_features()
+
+
+def test_a_second_camera_is_accepted_with_image_key():
+    cfg = RNNPBConfig(device="cpu", image_key=CAMERA, num_train_episodes=2, output_features=ACTION_FEATURES,
+                      input_features=_features(**{WRIST: PolicyFeature(FeatureType.VISUAL, (3, 64, 64))}))
+    policy = RNNPBPolicy(cfg).eval()
+    obs = observation(1) | {WRIST: torch.rand(1, 3, 64, 64)}
+    assert policy.select_action(obs).shape == (1, 8)
