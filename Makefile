@@ -38,6 +38,7 @@ demo: setup
 
 bench: setup
 	$(RUN_ENV) $(VENV)/bin/python benchmarks/env_throughput.py
+	$(RUN_ENV) $(VENV)/bin/python benchmarks/collection_time.py
 
 clean:
 	rm -rf $(VENV) outputs build .pytest_cache .hypothesis

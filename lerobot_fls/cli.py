@@ -85,12 +85,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     constraints_path = out / "constraints.json"
     cmd_exemplar(argparse.Namespace(out=constraints_path, seed=args.seed, source_peg=0))
 
-    print("== 3. constrained and normal collection (3 source pegs x 4 trials each)")
+    print(f"== 3. constrained and normal collection (3 source pegs x {args.episodes_per_peg} trials each)")
     roots = {mode: out / "datasets" / mode for mode in MODES}
     for mode, root in roots.items():
         shutil.rmtree(root, ignore_errors=True)  # the demo owns its output folder: start each run afresh
         cmd_collect(argparse.Namespace(mode=mode, constraints=constraints_path, root=root,
-                                       repo_id=f"local/fls_peg_transfer_{mode}", episodes_per_peg=4, seed=args.seed,
+                                       repo_id=f"local/fls_peg_transfer_{mode}",
+                                       episodes_per_peg=args.episodes_per_peg, seed=args.seed,
                                        keep_failures=False, resume=False))
 
     print("== 4. sigma_ave table and z_ref figure")
@@ -188,6 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--out", default="outputs/demo")
     demo.add_argument("--episodes", type=int, default=3)
     demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--episodes-per-peg", type=int, default=4, help="collection trials per source peg")
     demo.set_defaults(func=cmd_demo)
     exemplar = sub.add_parser("exemplar", help="one slow, careful demonstration -> phases -> constraints file + figure")
     exemplar.add_argument("--out", required=True, help="constraints JSON to write (the figure goes beside it, .png)")
