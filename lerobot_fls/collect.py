@@ -59,7 +59,8 @@ class CollectionError(FLSError, ValueError):
 
 @dataclass
 class Demonstration:
-    """One surgeon episode: u (T + 1, 8) including u_0, and per step the frames' extra columns."""
+    """One surgeon episode: the commands u (T + 1, 8) including u_0, whether it succeeded, grasp attempts
+    per arm, and jaw events the phase tracker could not place."""
 
     u: np.ndarray
     success: bool

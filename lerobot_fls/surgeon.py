@@ -35,6 +35,7 @@ from lerobot_fls.oracle import OracleParams, carry_tip_m, grasp_tip_m, lug_facin
 from lerobot_fls.recording import U_NAMES
 
 FEEDBACK_NAMES = ("left_force_z_n", "right_force_z_n")
+TREMOR_SMOOTHING = 0.5  # weight of the new sample in the tremor's low-pass filter, per 0.1 s step
 MAX_NUDGE_M = 0.003  # largest lateral correction the surgeon makes after one look
 MAX_GRIP_HEIGHT_FRACTION = 0.7  # jaw tips higher up the ring than this (of its height) make a grasp that slips
 
@@ -189,11 +190,12 @@ class SimulatedSurgeon(Teleoperator):
                 self.done = True
         cfg = self.config
         alpha = 1.0 - np.exp(-CONTROL_PERIOD_S / cfg.device_time_constant_s)
-        tremor_alpha = 0.5
         adoption = cfg.guidance_rate_per_s * CONTROL_PERIOD_S
+        # AR(1) low-pass white noise, scaled so that its stationary std is tremor_std_m
+        a = TREMOR_SMOOTHING
+        noise_std_m = cfg.tremor_std_m * np.sqrt((2 - a) / a)
         for i, side in enumerate(ARMS):
-            self.tremor[side] = ((1 - tremor_alpha) * self.tremor[side]
-                                 + tremor_alpha * self.rng.normal(0.0, cfg.tremor_std_m * 1.7, 3))
+            self.tremor[side] = (1 - a) * self.tremor[side] + a * self.rng.normal(0.0, noise_std_m, 3)
             push_m = 0.0 if self.overriding[side] else self.force_z_n[i] / cfg.hand_stiffness_n_per_m
             self.guidance_m[i] += adoption * (push_m if push_m != 0.0 else -self.guidance_m[i])
             offset = np.array([0.0, 0.0, push_m + self.guidance_m[i]])

@@ -69,6 +69,21 @@ def test_collection_writes_a_lerobot_dataset_with_phases_bounds_and_forces(tmp_p
     assert "feedback_force_z" in card and "constrained" in card
 
 
+def test_stats_and_push_dry_run_read_a_collected_dataset(tmp_path, exemplar, capsys):
+    from lerobot_fls.cli import main
+
+    _, constraints, _ = exemplar
+    root = tmp_path / "normal"
+    _collect(tmp_path, constraints, "normal", "normal", episodes_per_peg=1, seed=3)
+    assert main(["stats", "--root", str(root), "--json", str(tmp_path / "stats.json")]) == 0
+    sigma = json.loads((tmp_path / "stats.json").read_text())[str(root)]["sigma_ave_mm2"]
+    assert sigma["left"] > 0 and sigma["right"] > 0
+    assert main(["push", "--root", str(root), "--repo-id", "someone/fls", "--dry-run"]) == 0
+    listed = capsys.readouterr().out
+    for name in (SIDECAR, "README.md", "meta/info.json", "data/", "videos/"):
+        assert name in listed, name
+
+
 def test_normal_collection_applies_no_force_and_is_deterministic(tmp_path, exemplar):
     _, constraints, _ = exemplar
     runs = []
