@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from lerobot_fls import MAX_EPISODE_STEPS
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
 from lerobot_fls.layout import ARMS
 from lerobot_fls.physics import FLSPhysics
@@ -205,7 +206,7 @@ class EpisodeResult:
 
 
 def run_oracle_episode(env: PegTransferEnv, seed: int, source_peg: int | None = None, record: bool = False,
-                       max_steps: int = 300, params: OracleParams | None = None) -> EpisodeResult:
+                       max_steps: int = MAX_EPISODE_STEPS, params: OracleParams | None = None) -> EpisodeResult:
     """Reset ``env`` with ``seed`` (and ``source_peg``), run the oracle to the end of the episode."""
     obs, info = env.reset(seed=seed, options=None if source_peg is None else {"source_peg": source_peg})
     oracle = ScriptedOracle(env, params)

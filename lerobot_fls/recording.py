@@ -15,6 +15,7 @@ import numpy as np
 from lerobot.configs.video import RGBEncoderConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_fls import MAX_EPISODE_STEPS
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
 from lerobot_fls.oracle import ScriptedOracle
 from lerobot_fls.task import task_string
@@ -87,7 +88,7 @@ def record_oracle_dataset(root: str | Path, repo_id: str, episodes: int, seed: i
             source_peg = i % n_pegs
             obs, _ = env.reset(seed=seed + i, options={"source_peg": source_peg})
             oracle = ScriptedOracle(env)
-            for _ in range(env.spec.max_episode_steps if env.spec else 300):
+            for _ in range(MAX_EPISODE_STEPS):
                 action = oracle.act()
                 writer.add_step(obs, action, task_string(source_peg))
                 obs, _, terminated, truncated, info = env.step(action)

@@ -56,7 +56,7 @@ def test_default_config_targets_the_registered_gym_id():
         "image_height": 96,
         "render_width": 320,
         "render_height": 240,
-        "max_episode_steps": 300,
+        "max_episode_steps": 400,
     }
 
 

@@ -38,8 +38,8 @@ class FLSEnvConfig(EnvConfig):
     """Gym id inside the ``lerobot_fls`` namespace."""
     fps: int = CONTROL_RATE_HZ
     """Control rate (Hz): one env step is 0.1 s of simulated time; fixed by the env."""
-    episode_length: int = 300
-    """Steps before the episode is truncated (30 s at 10 Hz)."""
+    episode_length: int = 400
+    """Steps before the episode is truncated (40 s at 10 Hz)."""
     obs_type: str = "pixels_agent_pos"
     """``pixels_agent_pos``, or ``pixels_agent_pos_environment_state`` which adds the object pose (7,)
     as ``environment_state``."""
