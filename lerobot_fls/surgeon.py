@@ -37,7 +37,7 @@ from lerobot_fls.recording import U_NAMES
 FEEDBACK_NAMES = ("left_force_z_n", "right_force_z_n")
 TREMOR_SMOOTHING = 0.5  # weight of the new sample in the tremor's low-pass filter, per 0.1 s step
 MAX_NUDGE_M = 0.003  # largest lateral correction the surgeon makes after one look
-MAX_GRIP_HEIGHT_FRACTION = 0.7  # jaw tips higher up the ring than this (of its height) make a grasp that slips
+MAX_GRIP_HEIGHT_FRACTION = 0.8  # jaw tips higher up the ring than this (of its height) make a grasp that slips
 
 
 @TeleoperatorConfig.register_subclass("fls_simulated_surgeon")
