@@ -95,8 +95,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
                                        keep_failures=False, resume=False))
 
     print("== 4. sigma_ave table and z_ref figure")
-    cmd_stats(argparse.Namespace(root=[str(roots["constrained"]), str(roots["normal"])], json=out / "sigma_ave.json"))
-    _write_sigma_table(out / "sigma_ave.md", roots)
+    stats_path = out / "sigma_ave.json"
+    cmd_stats(argparse.Namespace(root=[str(roots[mode]) for mode in MODES], json=stats_path))
+    rows = json.loads(stats_path.read_text())
+    _write_sigma_table(out / "sigma_ave.md", {mode: rows[str(roots[mode])]["sigma_ave_mm2"] for mode in MODES})
     for suffix in (".png", ".pdf"):
         cmd_plot(argparse.Namespace(constrained=roots["constrained"], normal=roots["normal"],
                                     out=out / f"z_trajectories{suffix}"))
@@ -104,11 +106,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_sigma_table(path: Path, roots: dict[str, Path]) -> None:
+def _write_sigma_table(path: Path, sigma_by_mode: dict[str, dict[str, float]]) -> None:
+    """The paper's table as Markdown: sigma_ave (mm^2) per mode and arm, and the paper's values."""
     lines = ["| data collection | sigma_ave left (mm^2) | sigma_ave right (mm^2) |", "|---|---|---|"]
-    for mode, root in roots.items():
-        sigma = _sigma_ave_mm2(str(root))
-        lines.append(f"| {mode.capitalize()} | {sigma[0]:.2f} | {sigma[1]:.2f} |")
+    for mode, sigma in sigma_by_mode.items():
+        lines.append(f"| {mode.capitalize()} | {sigma['left']:.2f} | {sigma['right']:.2f} |")
     lines.append("| paper, Constrained / Normal | 5.65 / 6.56 | 2.74 / 4.78 |")
     path.write_text("\n".join(lines) + "\n")
     print(f"wrote {path}")
@@ -139,8 +141,8 @@ def cmd_collect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sigma_ave_mm2(root: str) -> np.ndarray:
-    trials = load_u_trajectories(root)
+def _sigma_ave_mm2(trials: list[np.ndarray]) -> np.ndarray:
+    """(2,) sigma_ave left, right (mm^2) of trajectories u (T_k, 8)."""
     return m2_to_mm2(sigma_ave([u[:, [2, 5]] for u in trials], [grasp_frame(u) for u in trials]))
 
 
@@ -148,8 +150,9 @@ def cmd_stats(args: argparse.Namespace) -> int:
     rows = {}
     print(f"{'dataset':40s} {'K':>3s} {'sigma_ave left':>15s} {'sigma_ave right':>16s}   (mm^2)")
     for root in args.root:
-        sigma = _sigma_ave_mm2(root)
-        rows[root] = {"episodes": len(load_u_trajectories(root)), "sigma_ave_mm2": {"left": sigma[0], "right": sigma[1]}}
+        trials = load_u_trajectories(root)
+        sigma = _sigma_ave_mm2(trials)
+        rows[root] = {"episodes": len(trials), "sigma_ave_mm2": {"left": sigma[0], "right": sigma[1]}}
         print(f"{root:40s} {rows[root]['episodes']:3d} {sigma[0]:15.2f} {sigma[1]:16.2f}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))

@@ -287,11 +287,10 @@ def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: st
                         _write_sidecar(root, sidecar)
                     else:
                         writer.discard_episode()
-                    if not demo.success:
-                        report.failures_per_peg[str(peg)] += 1
                     if demo.success:
                         report.kept += 1
                         break
+                    report.failures_per_peg[str(peg)] += 1
                 else:
                     report.missing_per_peg[str(peg)] += 1
                 bar.update()
