@@ -11,11 +11,7 @@ so the arm's redundancy sets the roll). Solved with placo, in the arm's base fra
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
 import tempfile
-from collections.abc import Iterator
 from pathlib import Path
 from typing import NamedTuple
 
@@ -25,6 +21,7 @@ import placo
 
 from lerobot_fls.errors import IKError
 from lerobot_fls.physics import ARM_JOINTS, asset_path
+from lerobot_fls.quiet import quiet_fd
 
 VIRTUAL_JOINT = "virtual_slide"
 TIP_FRAME = "tip"
@@ -47,20 +44,6 @@ class IKResult(NamedTuple):
     tip_error_m: float
     port_error_m: float
     clamped: bool
-
-
-@contextlib.contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """Silence C-level writes to stdout (placo prints a line for every model it loads)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 def _ik_model_xml() -> str:
@@ -92,7 +75,7 @@ class PortIK:
         self.max_iterations = max_iterations
         self.tolerance_m = tolerance_m
         self.reach_tolerance_m = reach_tolerance_m
-        with tempfile.TemporaryDirectory() as tmp, _quiet_stdout():
+        with tempfile.TemporaryDirectory() as tmp, quiet_fd(1):  # placo prints a line per model
             path = Path(tmp) / "panda_forceps_ik.xml"
             path.write_text(_ik_model_xml())
             self.robot = placo.RobotWrapper(str(path), placo.Flags.mjcf | placo.Flags.ignore_collisions)

@@ -18,6 +18,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot_fls import MAX_EPISODE_STEPS
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
 from lerobot_fls.oracle import ScriptedOracle
+from lerobot_fls.quiet import quiet_fd
 from lerobot_fls.task import task_string
 
 FPS = round(1.0 / CONTROL_PERIOD_S)
@@ -65,13 +66,16 @@ class DemonstrationWriter:
         self.dataset.add_frame(frame)
 
     def save_episode(self) -> None:
-        self.dataset.save_episode()
+        """Encode and write the episode; FFmpeg's encoder statistics on stderr are silenced."""
+        with quiet_fd(2):
+            self.dataset.save_episode()
 
     def discard_episode(self) -> None:
         self.dataset.clear_episode_buffer()
 
     def finalize(self) -> None:
-        self.dataset.finalize()
+        with quiet_fd(2):
+            self.dataset.finalize()
 
 
 def record_oracle_dataset(root: str | Path, repo_id: str, episodes: int, seed: int = 0) -> LeRobotDataset:
