@@ -60,13 +60,16 @@ class PegTransferEnv(gym.Env):
     ``obs_type``: one of ``OBS_TYPES``. ``image_width`` x ``image_height``: endoscope image (pixels).
     ``render_width`` x ``render_height``: overview camera returned by ``render()``.
     ``layout``: board geometry (the paper's simplified board by default).
+    ``source_peg``: index of the peg the ring starts on when ``reset`` options do not name one; None
+    draws it from the reset seed.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, obs_type: str = "pixels_agent_pos", render_mode: str | None = "rgb_array",
                  image_width: int = 128, image_height: int = 96, render_width: int = 320,
-                 render_height: int = 240, layout: BoardLayout | None = None) -> None:
+                 render_height: int = 240, layout: BoardLayout | None = None,
+                 source_peg: int | None = None) -> None:
         if obs_type not in OBS_TYPES:
             raise ValueError(f"unknown obs_type {obs_type!r}; valid values are {OBS_TYPES}")
         if render_mode not in (None, "rgb_array"):
@@ -76,6 +79,9 @@ class PegTransferEnv(gym.Env):
         self.image_size = (image_width, image_height)
         self.render_size = (render_width, render_height)
         self.layout = layout or BoardLayout.simplified()
+        if source_peg is not None:
+            self.layout.source_peg(source_peg)  # raises LayoutError (a ValueError) naming the valid values
+        self.default_source_peg = source_peg
         self.physics = FLSPhysics(self.layout, self.image_size, self.render_size)
         self.n_substeps = int(round(CONTROL_PERIOD_S / self.physics.model.opt.timestep))
         self.ik = {s: PortIK(m.base_pos_m, m.base_yaw_rad, m.port_m, step_dt_s=CONTROL_PERIOD_S / IK_ITERATIONS,
@@ -108,7 +114,7 @@ class PegTransferEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         n_source = len(self.layout.source_pegs_m)
-        source = options.get("source_peg")
+        source = options.get("source_peg", self.default_source_peg)
         if source is None:
             source = int(self.np_random.integers(n_source))
         peg_xy = self.layout.source_peg(source)  # raises LayoutError (a ValueError) naming the valid values

@@ -90,6 +90,15 @@ def test_random_source_peg_comes_from_the_env_rng(env):
     assert pegs == {0, 1, 2}
 
 
+def test_constructor_source_peg_holds_unless_reset_options_name_another():
+    env = PegTransferEnv(source_peg=1)
+    assert {env.reset(seed=s)[1]["source_peg"] for s in range(6)} == {1}
+    assert env.reset(seed=0, options={"source_peg": 2})[1]["source_peg"] == 2
+    env.close()
+    with pytest.raises(LayoutError, match=r"valid values are \(0, 1, 2\)"):
+        PegTransferEnv(source_peg=3)
+
+
 @pytest.mark.parametrize("bad", [3, -1, "left", 1.5])
 def test_unknown_source_peg_is_a_value_error_naming_the_valid_values(env, bad):
     with pytest.raises(ValueError, match=r"valid values are \(0, 1, 2\)") as excinfo:

@@ -56,6 +56,7 @@ def test_default_config_targets_the_registered_gym_id():
         "image_height": 96,
         "render_width": 320,
         "render_height": 240,
+        "source_peg": None,
         "max_episode_steps": 400,
     }
 
@@ -85,11 +86,22 @@ def test_command_line_sizes_and_obs_type_reach_the_features():
 
 
 @pytest.mark.parametrize(
-    "overrides", [{"obs_type": "pixels"}, {"image_width": 0}, {"episode_length": -1}, {"fps": 30}], ids=str
+    "overrides",
+    [{"obs_type": "pixels"}, {"image_width": 0}, {"episode_length": -1}, {"fps": 30}, {"source_peg": 3}],
+    ids=str,
 )
 def test_invalid_config_raises(overrides):
     with pytest.raises(ValueError):
         FLSEnvConfig(**overrides)
+
+
+def test_source_peg_reaches_every_episode_of_make_env():
+    cfg = draccus.parse(_CommandLine, args=["--env.type=fls", "--env.source_peg=2"]).env
+    vec = _make_vector_env(cfg, n_envs=2, use_async_envs=False)
+    for seed in range(3):
+        _, info = vec.reset(seed=seed)
+        assert list(info["source_peg"]) == [2, 2]
+    vec.close()
 
 
 def _make_vector_env(cfg: FLSEnvConfig, n_envs: int, use_async_envs: bool) -> gym.vector.VectorEnv:

@@ -10,6 +10,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 from lerobot_fls.env import CONTROL_PERIOD_S, OBS_TYPES
+from lerobot_fls.layout import BoardLayout
 
 CONTROL_RATE_HZ = round(1.0 / CONTROL_PERIOD_S)
 """The env's fixed step rate; ``fps`` must match it (lerobot-eval times its videos with ``fps``)."""
@@ -43,6 +44,9 @@ class FLSEnvConfig(EnvConfig):
     obs_type: str = "pixels_agent_pos"
     """``pixels_agent_pos``, or ``pixels_agent_pos_environment_state`` which adds the object pose (7,)
     as ``environment_state``."""
+    source_peg: int | None = None
+    """Peg the ring starts on in every episode (0, 1, 2 on the default board); None draws it from each
+    episode's seed. Evaluating per peg: one ``lerobot-eval`` per value."""
     render_mode: str = "rgb_array"
     """``render()`` returns the overview camera as (render_height, render_width, 3) uint8."""
     image_width: int = 128
@@ -79,6 +83,8 @@ class FLSEnvConfig(EnvConfig):
         for name in ("episode_length", "image_width", "image_height", "render_width", "render_height"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.source_peg is not None:
+            BoardLayout.simplified().source_peg(self.source_peg)  # LayoutError (a ValueError) names the valid values
         self.features[f"pixels/{CAMERA}"] = PolicyFeature(
             type=FeatureType.VISUAL, shape=(self.image_height, self.image_width, 3)
         )
@@ -104,5 +110,6 @@ class FLSEnvConfig(EnvConfig):
             "image_height": self.image_height,
             "render_width": self.render_width,
             "render_height": self.render_height,
+            "source_peg": self.source_peg,
             "max_episode_steps": self.episode_length,
         }
