@@ -1,4 +1,4 @@
-"""The ``fls`` command line: oracle, demo, exemplar, collect, stats, plot, push."""
+"""The ``fls`` command line: oracle, demo, exemplar, collect, stats, plot, push, evaluate."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from lerobot_fls.collect import MODES, collect, run_exemplar
 from lerobot_fls.constraints import ConstraintSet
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
 from lerobot_fls.errors import FLSError
+from lerobot_fls.evaluation import evaluate_policy, stage_table
 from lerobot_fls.oracle import EpisodeResult, run_oracle_episode
 from lerobot_fls.plots import plot_z_trajectories
 from lerobot_fls.recording import VIDEO_BACKEND, load_u_trajectories
@@ -180,6 +181,14 @@ def cmd_push(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    report = evaluate_policy(args.policy_path, args.out, episodes_per_peg=args.episodes_per_peg, seed=args.seed,
+                             batch_size=args.batch_size, device=args.device, episode_length=args.episode_length)
+    print(stage_table(report), end="")
+    print(f"wrote {Path(args.out) / 'evaluation.json'} and {Path(args.out) / 'evaluation.md'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="fls", description="FLS peg transfer in simulation")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -224,6 +233,15 @@ def main(argv: list[str] | None = None) -> int:
     push.add_argument("--private", action="store_true")
     push.add_argument("--dry-run", action="store_true", help="list what would be uploaded, upload nothing")
     push.set_defaults(func=cmd_push)
+    evaluate = sub.add_parser("evaluate", help="lerobot-eval a trained policy on every source peg; stage rates")
+    evaluate.add_argument("--policy-path", required=True, help="a checkpoints/<step>/pretrained_model folder")
+    evaluate.add_argument("--out", required=True, help="folder for evaluation.json / .md and lerobot-eval's output")
+    evaluate.add_argument("--episodes-per-peg", type=int, default=10)
+    evaluate.add_argument("--seed", type=int, default=1000, help="first episode seed (the same on every peg)")
+    evaluate.add_argument("--batch-size", type=int, default=10, help="envs stepped together (lerobot-eval)")
+    evaluate.add_argument("--device", default="cpu")
+    evaluate.add_argument("--episode-length", type=int, help="env steps per episode (default: the env's 400)")
+    evaluate.set_defaults(func=cmd_evaluate)
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) <= 0:
         parser.error("--episodes must be positive")

@@ -1,0 +1,109 @@
+"""Evaluate a trained LeRobot policy on every source peg with ``lerobot-eval``, and tabulate the stages.
+
+One ``lerobot-eval`` run per source peg (``--env.source_peg=k``), each with the same seeds, so every
+peg gets the same number of episodes and the same ring jitter. The env's reward is the stage reached
+so far (``lerobot_fls.task``), so an episode's ``max_reward`` in ``eval_info.json`` is the highest
+stage it reached: 1 lifted (the paper's "take"), 2 handed over, 3 placed (success).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_fls.errors import FLSError
+from lerobot_fls.layout import BoardLayout
+from lerobot_fls.task import HANDED_OVER, LIFTED, PLACED, STAGE_NAMES
+
+REPORTED_STAGES = (LIFTED, HANDED_OVER, PLACED)
+
+
+class EvaluationError(FLSError):
+    """A policy checkpoint is missing or ``lerobot-eval`` failed on it."""
+
+
+@dataclass
+class PegEvaluation:
+    """Highest stage reached per episode (0 to 3) on one source peg, and the seeds used."""
+
+    source_peg: int
+    max_stages: list[int]
+    seeds: list[int]
+
+    def stage_rate(self, stage: int) -> float:
+        """Fraction of the episodes that reached ``stage`` or beyond."""
+        return float(np.mean(np.asarray(self.max_stages) >= stage))
+
+
+def run_lerobot_eval(policy_path: Path, source_peg: int, episodes: int, seed: int, output_dir: Path,
+                     batch_size: int, device: str, episode_length: int | None = None) -> PegEvaluation:
+    """One ``lerobot-eval`` of ``episodes`` episodes on ``source_peg``; its output lands in ``output_dir``.
+    ``episode_length``: env steps before truncation (None: the env config's default)."""
+    length = [] if episode_length is None else [f"--env.episode_length={episode_length}"]
+    command = [
+        sys.executable, "-m", "lerobot.scripts.lerobot_eval",
+        f"--policy.path={policy_path}", f"--policy.device={device}",
+        "--env.type=fls", f"--env.source_peg={source_peg}",
+        f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch_size}", "--eval.use_async_envs=false",
+        f"--seed={seed}", f"--output_dir={output_dir}", *length,
+    ]
+    completed = subprocess.run(command, capture_output=True, text=True)
+    if completed.returncode != 0:
+        raise EvaluationError(f"lerobot-eval failed on source peg {source_peg} (rc {completed.returncode}):\n"
+                              f"{completed.stderr[-3000:]}")
+    info = json.loads((output_dir / "eval_info.json").read_text())
+    (task,) = info["per_task"]
+    max_stages = [int(round(r)) for r in task["metrics"]["max_rewards"]]
+    return PegEvaluation(source_peg, max_stages, seeds=list(range(seed, seed + episodes)))
+
+
+def evaluate_policy(policy_path: str | Path, output_dir: str | Path, episodes_per_peg: int = 10, seed: int = 1000,
+                    batch_size: int = 10, device: str = "cpu", episode_length: int | None = None) -> dict:
+    """Evaluates the checkpoint at ``policy_path`` (a ``pretrained_model`` folder) on every source peg.
+
+    Writes ``output_dir/evaluation.json`` (per peg and overall stage rates, per-episode stages) and
+    ``output_dir/evaluation.md`` (the table); ``lerobot-eval``'s own output goes to
+    ``output_dir/source_peg_<k>/``. Returns the JSON's content.
+    """
+    policy_path, output_dir = Path(policy_path), Path(output_dir)
+    if not (policy_path / "config.json").is_file():
+        raise EvaluationError(f"{policy_path} is not a policy checkpoint (no config.json): pass a "
+                              "checkpoints/<step>/pretrained_model folder")
+    if episodes_per_peg <= 0:
+        raise EvaluationError(f"episodes_per_peg must be positive, got {episodes_per_peg}")
+    output_dir.mkdir(parents=True, exist_ok=True)
+    n_pegs = len(BoardLayout.simplified().source_pegs_m)
+    pegs = [run_lerobot_eval(policy_path, peg, episodes_per_peg, seed, output_dir / f"source_peg_{peg}",
+                             min(batch_size, episodes_per_peg), device, episode_length) for peg in range(n_pegs)]
+    all_stages = PegEvaluation(-1, [s for p in pegs for s in p.max_stages], [])
+    report = {
+        "policy_path": str(policy_path),
+        "episodes_per_peg": episodes_per_peg,
+        "seed": seed,
+        "episode_length": episode_length,
+        "stage_rates": {STAGE_NAMES[s]: all_stages.stage_rate(s) for s in REPORTED_STAGES},
+        "stage_rates_per_source_peg": {
+            str(p.source_peg): {STAGE_NAMES[s]: p.stage_rate(s) for s in REPORTED_STAGES} for p in pegs
+        },
+        "episodes": [asdict(p) for p in pegs],
+    }
+    (output_dir / "evaluation.json").write_text(json.dumps(report, indent=2))
+    (output_dir / "evaluation.md").write_text(stage_table(report))
+    return report
+
+
+def stage_table(report: dict) -> str:
+    """Markdown table of the fraction of episodes reaching each stage, per source peg and overall."""
+    names = [STAGE_NAMES[s] for s in REPORTED_STAGES]
+    lines = ["| source peg | episodes | " + " | ".join(names) + " |", "|---" * (len(names) + 2) + "|"]
+    rows = [(peg, rates) for peg, rates in report["stage_rates_per_source_peg"].items()]
+    rows.append(("all", report["stage_rates"]))
+    for peg, rates in rows:
+        n = report["episodes_per_peg"] * (len(rows) - 1 if peg == "all" else 1)
+        lines.append(f"| {peg} | {n} | " + " | ".join(f"{rates[name]:.0%}" for name in names) + " |")
+    return "\n".join(lines) + "\n"
