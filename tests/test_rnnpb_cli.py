@@ -22,7 +22,7 @@ from lerobot_policy_rnnpb.latent_pca import LatentPCAConfig, latent_pca_main
 
 REPO_ID = "local/rnnpb_cli"
 BIN = Path(sys.executable).parent
-# Small and short: 8-step windows, 10-step env episodes, synchronous eval envs.
+# Small and short: 8-step prefixes, two autoencoder updates first, 10-step env episodes, synchronous eval envs.
 EVAL_ARGS = ["--env.type=fls", "--env.episode_length=10", "--policy.device=cpu", "--eval.use_async_envs=false"]
 
 
@@ -44,6 +44,7 @@ def train_dir(tmp_path_factory, dataset_root) -> Path:
     out = tmp_path_factory.mktemp("rnnpb_cli") / "train"
     run(str(BIN / "lerobot-train"), "--policy.type=rnnpb", f"--dataset.repo_id={REPO_ID}",
         f"--dataset.root={dataset_root}", *EVAL_ARGS, "--policy.push_to_hub=false", "--policy.sequence_length=8",
+        "--policy.autoencoder_steps=2",
         f"--output_dir={out}", "--steps=4", "--save_freq=2", "--env_eval_freq=4", "--log_freq=2",
         "--eval.n_episodes=1", "--eval.batch_size=1", "--batch_size=4", "--num_workers=0", "--seed=0")
     return out
@@ -79,6 +80,7 @@ def test_train_writes_checkpoints_with_their_normalization_and_evaluates(train_d
     assert torch.equal(unnormalizer["action.max"], stats["action.max"])
     state = load_file(model / "model.safetensors")
     assert state["parametric_bias"].shape == (2, 4) and torch.count_nonzero(state["noise_covariance"]) > 0
+    assert state["training_updates"] == 4, "two autoencoder updates, then two of the RNN"
     assert (train_dir / "eval" / "videos_step_000004").is_dir(), "the env evaluation at step 4 did not run"
 
 
@@ -124,3 +126,16 @@ def test_latent_pca_draws_one_trajectory_per_source_peg(train_dir, tmp_path):
     data = np.load(tmp_path / "latent_pca.npz")
     assert data["hidden"].shape == (4, 8, 200) and data["projected"].shape == (4, 8, 2)
     assert (data["lengths"] <= 8).all() and 0 < data["explained_ratio"].sum() <= 1 + 1e-9
+
+
+def test_fls_evaluate_runs_lerobot_eval_on_every_source_peg(train_dir, tmp_path):
+    model = train_dir / "checkpoints" / "000004" / "pretrained_model"
+    run(str(BIN / "fls"), "evaluate", f"--policy-path={model}", f"--out={tmp_path}", "--episodes-per-peg=2",
+        "--batch-size=2", "--episode-length=10")
+    report = json.loads((tmp_path / "evaluation.json").read_text())
+    assert [e["source_peg"] for e in report["episodes"]] == [0, 1, 2]
+    assert all(len(e["max_stages"]) == 2 and set(e["max_stages"]) <= {0, 1, 2, 3} for e in report["episodes"])
+    for peg in range(3):
+        info = json.loads((tmp_path / f"source_peg_{peg}" / "eval_info.json").read_text())
+        assert info["overall"]["n_episodes"] == 2
+    assert "| all | 6 |" in (tmp_path / "evaluation.md").read_text()

@@ -21,7 +21,7 @@ from lerobot_policy_rnnpb.processor_rnnpb import check_dataset_stats
 
 REPO_ID = "local/rnnpb_tiny"
 CAMERA = f"{OBS_IMAGES}.endoscope"
-STEPS = 6  # sequence_length of the small configs: short windows keep the tests fast
+STEPS = 6  # sequence_length of the small configs: short prefixes keep the tests fast
 
 
 @pytest.fixture(scope="module")
@@ -39,18 +39,19 @@ def meta(dataset_root) -> LeRobotDatasetMetadata:
 
 
 def small_config(**overrides) -> RNNPBConfig:
-    return RNNPBConfig(device="cpu", sequence_length=STEPS, **overrides)
+    """Short prefixes; the RNN stage from the first update unless ``autoencoder_steps`` says otherwise."""
+    return RNNPBConfig(device="cpu", sequence_length=STEPS, **{"autoencoder_steps": 0, **overrides})
 
 
 def make_batch(meta, root, cfg: RNNPBConfig, episodes: list[int] | None = None) -> dict:
-    """Preprocessed batch: the first, a middle and the last two frames of each episode (the last ones
-    padded past the episode's end)."""
+    """Preprocessed batch of prefixes ending at the first, the third, a middle and the last frame of each
+    episode (the first two padded before the episode's start)."""
     dataset = LeRobotDataset(REPO_ID, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta),
                              video_backend="pyav")
     indices = []
     for ep in episodes if episodes is not None else range(meta.total_episodes):
         start, end = meta.episodes["dataset_from_index"][ep], meta.episodes["dataset_to_index"][ep]
-        indices += [start, (start + end) // 2, end - 2, end - 1]
+        indices += [start, start + 2, (start + end) // 2, end - 1]
     preprocessor, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
     return preprocessor(default_collate([dataset[i] for i in indices]))
 
@@ -72,7 +73,8 @@ def test_default_config_builds_the_papers_network(meta):
     policy = make_policy(cfg, ds_meta=meta)
     assert isinstance(policy, RNNPBPolicy)
     assert cfg.num_train_episodes == meta.total_episodes
-    assert cfg.observation_delta_indices == list(range(33)) and cfg.action_delta_indices == list(range(32))
+    assert cfg.observation_delta_indices == cfg.action_delta_indices == list(range(-400, 1))
+    assert cfg.autoencoder_steps > 0, "the autoencoder trains first"
 
     convs = [m for m in policy.autoencoder.encoder if isinstance(m, nn.Conv2d)]
     assert len(convs) == 5 and all(c.kernel_size == (3, 3) and c.stride == (2, 2) for c in convs)
@@ -104,20 +106,33 @@ def test_autoencoder_restores_odd_image_sizes():
     assert autoencoder.decode(latent).shape == images.shape
 
 
-def test_forward_and_backward_on_the_dataset(meta, dataset_root, batch):
-    policy = make_policy(small_config(), ds_meta=meta)
+def _gradients(policy: RNNPBPolicy, module: nn.Module) -> list[torch.Tensor | None]:
+    return [p.grad for p in module.parameters()]
+
+
+def test_two_stages_train_the_autoencoder_then_only_the_rnn(meta, batch):
+    policy = make_policy(small_config(autoencoder_steps=1), ds_meta=meta)
     policy.train()
+    assert policy.trains_autoencoder
     loss, info = policy(batch)
-    assert loss.ndim == 0 and torch.isfinite(loss)
-    assert set(info) == {"prediction_loss", "latent_loss", "action_loss", "reconstruction_loss"}
+    assert loss.ndim == 0 and torch.isfinite(loss) and set(info) == {"reconstruction_loss"}
+    loss.backward()
+    assert policy.autoencoder.training
+    for name, p in policy.autoencoder.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+    assert all(g is None for g in _gradients(policy, policy.rnn)) and policy.parametric_bias.grad is None
+    assert policy.noise_covariance_batches == 0 and not policy.trains_autoencoder
+
+    policy.zero_grad(set_to_none=True)
+    loss, info = policy(batch)
+    assert set(info) == {"prediction_loss", "latent_loss", "action_loss"}
     assert all(isinstance(v, float) and np.isfinite(v) for v in info.values())
     loss.backward()
-    for name, p in policy.named_parameters():
-        assert p.grad is not None and torch.isfinite(p.grad).all(), name
-    for module in (policy.autoencoder.encoder, policy.autoencoder.decoder, policy.rnn):
-        assert any(p.grad.abs().sum() > 0 for p in module.parameters())
+    assert not policy.autoencoder.training, "the frozen autoencoder runs on its batch-norm statistics"
+    assert all(g is None for g in _gradients(policy, policy.autoencoder))
+    assert any(g.abs().sum() > 0 for g in _gradients(policy, policy.rnn))
     assert policy.parametric_bias.grad.abs().sum() > 0
-    assert policy.noise_covariance_batches == 1
+    assert policy.noise_covariance_batches == 1 and policy.training_updates == 2
 
 
 def test_images_of_another_size_are_resized(meta, dataset_root):
@@ -140,6 +155,22 @@ def test_parametric_bias_gradient_reaches_only_the_batch_episodes(meta, dataset_
         assert grad[episode].abs().sum() > 0
         others = [k for k in range(meta.total_episodes) if k != episode]
         assert torch.count_nonzero(grad[others]) == 0
+
+
+def test_cached_latents_equal_encoding_every_frame(meta, dataset_root):
+    """The second stage caches latents by dataset index; overlapping prefixes must read the right ones."""
+    cfg = small_config()
+    dataset = LeRobotDataset(REPO_ID, root=dataset_root, delta_timestamps=resolve_delta_timestamps(cfg, meta),
+                             video_backend="pyav")
+    preprocessor, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
+    start = int(meta.episodes["dataset_from_index"][1])
+    first = preprocessor(default_collate([dataset[i] for i in (start + 3, start + 9)]))
+    second = preprocessor(default_collate([dataset[i] for i in (start + 5, start + 12)]))
+    policy = make_policy(cfg, ds_meta=meta).eval()
+    policy(first)  # caches frames start .. start + 9
+    cached, _ = policy(second)  # frames start .. start + 12, partly cached
+    uncached, _ = policy({key: value for key, value in second.items() if key != "index"})
+    torch.testing.assert_close(cached, uncached, rtol=0, atol=1e-7)
 
 
 def test_step_difference_covariance_of_a_known_sequence():
@@ -166,23 +197,25 @@ def test_noise_root_reproduces_a_singular_covariance():
     assert torch.count_nonzero(samples[:, 2]) == 0
 
 
-def test_training_updates_the_noise_covariance_from_the_batch(meta, batch):
+def test_training_updates_the_noise_covariance_from_the_batch(meta, dataset_root, batch):
     policy = make_policy(small_config(), ds_meta=meta)
     policy.train()
-    frames = batch[CAMERA].flatten(0, 1)
-    with torch.no_grad():
-        latent = policy.autoencoder.encode(frames).reshape(*batch[CAMERA].shape[:2], -1)
-    z = torch.cat([latent, batch[OBS_STATE]], dim=-1)
-    valid = ~(batch[f"{CAMERA}_is_pad"] | batch[f"{OBS_STATE}_is_pad"])
-    first, _ = step_difference_covariance(z, valid)
+    other = make_batch(meta, dataset_root, small_config(), episodes=[1])
+
+    def covariance(b: dict) -> torch.Tensor:
+        """Step-difference covariance of (s, u) over the valid frames, with the frozen autoencoder."""
+        with torch.no_grad():
+            latent = policy.autoencoder.eval().encode(b[CAMERA].flatten(0, 1)).reshape(*b[CAMERA].shape[:2], -1)
+        valid = ~(b[f"{CAMERA}_is_pad"] | b[f"{OBS_STATE}_is_pad"] | b[f"{ACTION}_is_pad"])
+        return step_difference_covariance(torch.cat([latent, b[OBS_STATE]], dim=-1), valid)[0]
+
+    first, second = covariance(batch), covariance(other)
+    assert not torch.allclose(first, second)
     optimizer = torch.optim.Adam(policy.parameters(), lr=1e-2)
     policy(batch)[0].backward()
     optimizer.step()
     torch.testing.assert_close(policy.noise_covariance, first)
-    with torch.no_grad():
-        latent = policy.autoencoder.encode(frames).reshape(*batch[CAMERA].shape[:2], -1)
-    second, _ = step_difference_covariance(torch.cat([latent, batch[OBS_STATE]], dim=-1), valid)
-    policy(batch)
+    policy(other)
     torch.testing.assert_close(policy.noise_covariance, torch.lerp(first, second, 0.05))
     assert policy.noise_covariance_batches == 2
 
@@ -214,7 +247,7 @@ def test_forward_and_select_action_leave_the_batch_unchanged(meta, batch):
 def test_padded_frames_do_not_reach_the_loss(meta, batch):
     obs_pad, action_pad = batch[f"{CAMERA}_is_pad"], batch[f"{ACTION}_is_pad"]
     assert obs_pad.any() and not obs_pad.all() and action_pad.any() and not action_pad.all()
-    assert not obs_pad[:, 0].any(), "the sampled frame itself is never padding"
+    assert not obs_pad[:, -1].any(), "the sampled frame itself is never padding"
     policy = make_policy(small_config(), ds_meta=meta).eval()
     perturbed = dict(batch)
     perturbed[ACTION] = torch.where(action_pad[..., None], 5.0, batch[ACTION])
@@ -233,9 +266,9 @@ def test_pad_masks_survive_an_episode_filter(meta, dataset_root):
                              delta_timestamps=resolve_delta_timestamps(cfg, meta))
     first, last = dataset[0], dataset[len(dataset) - 1]
     assert int(first["episode_index"]) == 1 and int(first["frame_index"]) == 0
-    assert not first[f"{CAMERA}_is_pad"].any() and not first[f"{ACTION}_is_pad"].any()
-    assert last[f"{CAMERA}_is_pad"].tolist() == [False] + [True] * STEPS
-    assert last[f"{ACTION}_is_pad"].tolist() == [False] + [True] * (STEPS - 1)
+    for key in (CAMERA, OBS_STATE, ACTION):
+        assert first[f"{key}_is_pad"].tolist() == [True] * STEPS + [False], key
+        assert not last[f"{key}_is_pad"].any(), key
 
 
 def test_reset_clears_the_recurrent_state_and_it_follows_the_eval_batch(meta):
@@ -271,7 +304,7 @@ def test_execution_pb_choices(meta, batch):
 
 
 def test_save_and_load_round_trip_is_exact(meta, batch, tmp_path):
-    cfg = small_config(execution_pb_episode=1)
+    cfg = small_config(execution_pb_episode=1, autoencoder_steps=1)
     policy = make_policy(cfg, ds_meta=meta)
     optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
     policy.train()
@@ -280,6 +313,7 @@ def test_save_and_load_round_trip_is_exact(meta, batch, tmp_path):
         optimizer.step()
         optimizer.zero_grad()
     assert torch.count_nonzero(policy.parametric_bias) > 0
+    assert policy.training_updates == 2
     policy.save_pretrained(tmp_path)
     preprocessor, postprocessor = make_pre_post_processors(cfg, dataset_stats=meta.stats)
     preprocessor.save_pretrained(tmp_path)
@@ -337,7 +371,8 @@ def test_processors_refuse_missing_or_mismatched_stats(meta):
     [{"n_obs_steps": 2}, {"sequence_length": 0}, {"pb_dim": 0}, {"conv_channels": ()}, {"image_size": (96,)},
      {"execution_pb": [0.0, 0.0]}, {"execution_pb": [0.0] * 4, "execution_pb_episode": 0},
      {"execution_pb_episode": 3, "num_train_episodes": 3}, {"noise_covariance_momentum": 0.0},
-     {"noise_scale": -0.1}, {"binary_action_indices": (6, 6)}, {"optimizer_lr": 0.0}],
+     {"noise_scale": -0.1}, {"binary_action_indices": (6, 6)}, {"optimizer_lr": 0.0}, {"autoencoder_steps": -1},
+     {"reconstruction_frames": 0}],
     ids=str,
 )
 def test_invalid_config_raises(overrides):

@@ -27,20 +27,23 @@ class RNNPBConfig(PreTrainedConfig):
 
     Decisions the paper leaves open, taken here:
 
-    - Training schedule: joint. Each update minimizes
-      ``prediction_loss + reconstruction_weight * reconstruction_loss``; the RNN reads the latents
-      detached, so the autoencoder is trained by reconstruction alone, as the paper's separately
-      trained autoencoder is, and the RNN by prediction alone. This is the paper's two-stage schedule
-      run concurrently: one optimizer, one ``--steps``, a policy that is complete (and can be evaluated
-      in the env) at every checkpoint, and ``--resume`` without a phase to restore. The RNN follows
-      a moving latent early on; the autoencoder settles within the first few thousand updates.
-    - Sequences: ``sequence_length`` (default 32, 3.2 s at 10 fps, a quarter of an oracle
-      demonstration: long enough to span a grasp or a handover) steps per sample, from
-      ``observation_delta_indices`` = 0..sequence_length (images and states, one more than the steps,
-      for the last target latent) and ``action_delta_indices`` = 0..sequence_length-1; an update
-      encodes and decodes B x (sequence_length + 1) images. The LSTM starts from a zero state at each
-      window's first frame, as it does at an episode's first frame at execution. Padded frames past
-      an episode's end (``*_is_pad``) are left out of every loss term and of the noise covariance.
+    - Training schedule: the paper's two stages, in one ``lerobot-train`` run. The first
+      ``autoencoder_steps`` updates train the autoencoder alone, by reconstruction; every later
+      update trains the RNN and the parametric biases alone, by prediction, on the latents of the
+      frozen autoencoder (batch norm on its running statistics, as at execution). The RNN so learns
+      the latents it will be given in closed loop, not a moving target, and its updates skip the
+      decoder. The update count is a buffer of the model, so ``--resume`` continues in the right
+      stage, and every checkpoint after the first stage is a complete policy.
+    - Sequences are episode prefixes, as the closed loop sees them: a sample ending at frame t holds
+      frames max(0, t - sequence_length) .. t (``observation_delta_indices`` and
+      ``action_delta_indices`` = -sequence_length..0; LeRobot marks the frames before the episode's
+      start as padding). The policy moves each sample's valid frames to the front, so the LSTM
+      starts from a zero state at the episode's first frame, exactly as ``reset()`` leaves it at
+      execution, and runs to frame t. With ``sequence_length`` at least the longest episode
+      (default 400, the env's episode length) every sample starts at frame 0. Measured on the
+      12-demonstration constrained dataset: the same network trained on 32- or 96-step windows
+      that start anywhere stalled above the ring in closed loop (0 of 3 episodes lifted the ring,
+      one per source peg); trained from the episode's start it lifted and handed over in 2 of 3. Padded frames are left out of every loss term and of the noise covariance.
     - Parametric bias: one learnable vector p_k (``pb_dim``, default 4: a few dimensions for the
       style of a demonstration; the paper does not give N_p) per training episode, a parameter table
       of ``num_train_episodes`` rows, zero-initialized, indexed by the batch's ``episode_index`` and
@@ -49,10 +52,10 @@ class RNNPBConfig(PreTrainedConfig):
     - Execution p: zeros (the average motion, the paper's choice) unless ``execution_pb`` gives the
       vector or ``execution_pb_episode`` names the training episode whose learned p to use.
     - Training noise: Sigma is the covariance of the step-to-step differences of z = (s, u) (the
-      normalized ``observation.state`` for u, the current latents for s), estimated from each
-      training batch's valid consecutive pairs and averaged over batches with an exponential moving
-      average (``noise_covariance_momentum``); batches sample windows uniformly over the dataset, so
-      this is the covariance over the data, and it follows the latent as the autoencoder trains.
+      normalized ``observation.state`` for u, the frozen autoencoder's latents for s), estimated from
+      each second-stage batch's valid consecutive pairs and averaged over batches with an exponential
+      moving average (``noise_covariance_momentum``); batches sample prefixes uniformly over the
+      dataset's frames, so this is the covariance over the data.
       N(0, noise_scale^2 Sigma) noise is added to the RNN's inputs (s_t, u_t) at every step of every
       training sequence; the targets stay clean. Sigma is a buffer saved with the checkpoint.
     """
@@ -85,8 +88,11 @@ class RNNPBConfig(PreTrainedConfig):
     latent_dim: int = 12
     """N_s, dimension of the image latent s. The latent layer ends the encoder: no batch norm and a
     Sigmoid, like the decoder's output layer; every other layer has batch norm and ReLU."""
-    reconstruction_weight: float = 1.0
-    """Weight of the image reconstruction MSE in the training loss."""
+    autoencoder_steps: int = 400
+    """Training updates of the first stage (the autoencoder alone); the RNN trains after them."""
+    reconstruction_frames: int = 256
+    """Frames per first-stage update the autoencoder reconstructs, drawn at random from the batch's
+    valid frames (a batch of prefixes holds about B x 150)."""
 
     # RNN with parametric bias.
     rnn_input_dims: tuple[int, ...] = (500, 300, 100)
@@ -109,8 +115,9 @@ class RNNPBConfig(PreTrainedConfig):
     """Training episode whose learned p is used at execution; exclusive with ``execution_pb``."""
 
     # Training.
-    sequence_length: int = 32
-    """Prediction steps per training sample (frames t .. t + sequence_length), 0.1 s each at 10 fps."""
+    sequence_length: int = 400
+    """Frames of history per training sample before its last frame (0.1 s each at 10 fps); at least
+    the longest training episode, so that every sample starts at the episode's first frame."""
     noise_scale: float = 0.3
     """Input noise is N(0, noise_scale^2 Sigma), Sigma the covariance of step differences (paper: 0.3)."""
     noise_covariance_momentum: float = 0.05
@@ -137,7 +144,8 @@ class RNNPBConfig(PreTrainedConfig):
             dims = getattr(self, name)
             if len(dims) == 0 or min(dims) <= 0:
                 raise ValueError(f"{name} must be a non-empty list of positive sizes, got {dims}")
-        for name in ("ae_hidden_dim", "latent_dim", "lstm_dim", "lstm_layers", "pb_dim", "sequence_length"):
+        for name in ("ae_hidden_dim", "latent_dim", "lstm_dim", "lstm_layers", "pb_dim", "sequence_length",
+                     "reconstruction_frames"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.num_train_episodes is not None and self.num_train_episodes <= 0:
@@ -154,8 +162,8 @@ class RNNPBConfig(PreTrainedConfig):
                     f"execution_pb_episode={self.execution_pb_episode} is not a training episode "
                     f"(0..{self.num_train_episodes - 1})"
                 )
-        if self.reconstruction_weight < 0 or self.noise_scale < 0:
-            raise ValueError("reconstruction_weight and noise_scale must be >= 0")
+        if self.autoencoder_steps < 0 or self.noise_scale < 0:
+            raise ValueError("autoencoder_steps and noise_scale must be >= 0")
         if not 0 < self.noise_covariance_momentum <= 1:
             raise ValueError(f"noise_covariance_momentum must be in (0, 1], got {self.noise_covariance_momentum}")
         if self.optimizer_lr <= 0:
@@ -204,11 +212,11 @@ class RNNPBConfig(PreTrainedConfig):
 
     @property
     def observation_delta_indices(self) -> list[int]:
-        return list(range(self.sequence_length + 1))
+        return list(range(-self.sequence_length, 1))
 
     @property
     def action_delta_indices(self) -> list[int]:
-        return list(range(self.sequence_length))
+        return list(range(-self.sequence_length, 1))
 
     @property
     def reward_delta_indices(self) -> None:

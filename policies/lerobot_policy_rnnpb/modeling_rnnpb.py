@@ -1,6 +1,6 @@
 """RNNPB policy: image autoencoder + LSTM with parametric bias, predicting (s_{t+1}, u_{t+1}).
 
-Shapes: B batch, T = ``sequence_length`` prediction steps, N_s latent, N_x state, N_u action,
+Shapes: B batch, T = ``sequence_length`` (a training sample holds T + 1 frames), N_s latent, N_x state, N_u action,
 N_p parametric bias, D = N_s + N_x (the noised inputs z = (s, u)).
 """
 
@@ -22,6 +22,8 @@ if TYPE_CHECKING:
 
 EPISODE_INDEX = "episode_index"
 """Batch key of each sample's episode (B,) int64: the row of the parametric-bias table."""
+FRAME_INDEX = "index"
+"""Batch key of each sample's last frame (B,) int64: its index in the whole dataset."""
 PAD_SUFFIX = "_is_pad"
 """``<key>_is_pad`` (B, T) bool marks frames past an episode's end, copies of its last frame."""
 
@@ -174,7 +176,12 @@ class RNNPBPolicy(PreTrainedPolicy):
         # the number of training batches that have updated it.
         self.register_buffer("noise_covariance", torch.zeros(noised_dim, noised_dim))
         self.register_buffer("noise_covariance_batches", torch.zeros((), dtype=torch.long))
+        # Training updates so far: the first ``autoencoder_steps`` are the first stage.
+        self.register_buffer("training_updates", torch.zeros((), dtype=torch.long))
         self._recurrent_state: RecurrentState | None = None
+        # (dataset frames, N_s) latents of the frozen autoencoder by dataset index, NaN where not
+        # computed yet: a frame's latent never changes in the second stage. Not saved.
+        self._latent_cache: Tensor | None = None
         self.reset()
 
     def get_optim_params(self) -> dict:
@@ -226,57 +233,107 @@ class RNNPBPolicy(PreTrainedPolicy):
         """(B, N_u) normalized action for the current observation; see ``predict_action_chunk``."""
         return self.predict_action_chunk(batch)[:, 0]
 
-    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
-        """Training loss on sequences: images (B, T+1, 3, H, W), ``observation.state`` (B, T+1, N_x),
-        ``action`` (B, T, N_u), ``episode_index`` (B,), and their ``*_is_pad`` masks. The batch is not modified.
+    @property
+    def trains_autoencoder(self) -> bool:
+        """Whether the next training update is of the first stage (the autoencoder alone)."""
+        return bool(self.training_updates < self.config.autoencoder_steps)
 
-        In training mode, also updates the noise covariance and adds input noise.
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        """Training loss on episode prefixes: images (B, T+1, 3, H, W), ``observation.state`` (B, T+1, N_x),
+        ``action`` (B, T+1, N_u) for frames t-T .. t, ``episode_index`` (B,), and their ``*_is_pad``
+        masks. The batch is not modified.
+
+        First stage (the first ``autoencoder_steps`` training updates): the reconstruction loss of a
+        random subset of the valid frames. Second stage, and in eval mode: the prediction loss of the
+        RNN on the frozen autoencoder's latents; in training mode it also updates the noise
+        covariance and adds input noise.
         """
         key = self.config.camera_key
         images, state, action = batch[key], batch[OBS_STATE], batch[ACTION]
-        steps = self.config.sequence_length
-        if images.ndim != 5 or images.shape[1] != steps + 1 or action.shape[1] != steps:
+        frames = self.config.sequence_length + 1
+        if images.ndim != 5 or images.shape[1] != frames or action.shape[1] != frames:
             raise ValueError(
-                f"forward needs sequences of {steps + 1} observations and {steps} actions (the config's delta "
-                f"indices), got {key} {tuple(images.shape)} and {ACTION} {tuple(action.shape)}"
+                f"forward needs sequences of {frames} observations and actions (the config's delta indices), "
+                f"got {key} {tuple(images.shape)} and {ACTION} {tuple(action.shape)}"
             )
         episodes = batch[EPISODE_INDEX].reshape(-1)
         if episodes.min() < 0 or episodes.max() >= self.config.num_train_episodes:
             raise ValueError(f"episode_index outside 0..{self.config.num_train_episodes - 1}: the dataset "
                              "is not the one the policy was built for")
-        obs_valid = ~(batch[f"{key}{PAD_SUFFIX}"] | batch[f"{OBS_STATE}{PAD_SUFFIX}"])  # (B, T+1)
-        action_valid = ~batch[f"{ACTION}{PAD_SUFFIX}"]  # (B, T)
-        b = images.shape[0]
-
-        frames = self._resize(images.flatten(0, 1))
-        latent_flat = self.autoencoder.encode(frames)
-        reconstruction_error = F.mse_loss(self.autoencoder.decode(latent_flat), frames, reduction="none")
-        frame_valid = obs_valid.reshape(-1).to(frames.dtype)
-        reconstruction_loss = (reconstruction_error.mean(dim=(1, 2, 3)) * frame_valid).sum() / frame_valid.sum()
-
-        latent = latent_flat.detach().reshape(b, steps + 1, -1)
-        z = torch.cat([latent, state], dim=-1)  # (B, T+1, D)
-        inputs = z[:, :-1]
+        valid = ~(batch[f"{key}{PAD_SUFFIX}"] | batch[f"{OBS_STATE}{PAD_SUFFIX}"] | batch[f"{ACTION}{PAD_SUFFIX}"])
+        first_stage = self.training and self.trains_autoencoder
         if self.training:
-            self._update_noise_covariance(z, obs_valid)
+            self.training_updates += 1
+        if first_stage:
+            return self._reconstruction_loss(images, valid)
+
+        # Valid frames first, in order: the LSTM starts at the earliest frame of each prefix.
+        image_rows = valid.nonzero(as_tuple=True)  # the valid frames, sample by sample, in time order
+        order = torch.argsort((~valid).to(torch.uint8), dim=1, stable=True)  # (B, T+1)
+        valid = valid.gather(1, order)
+        state = state.gather(1, order[..., None].expand_as(state))
+        action = action.gather(1, order[..., None].expand_as(action))
+        latent = images.new_zeros(*valid.shape, self.config.latent_dim)
+        latent[valid] = self._frozen_latents(images, image_rows, valid, batch.get(FRAME_INDEX))
+
+        z = torch.cat([latent, state], dim=-1)  # (B, T+1, D)
+        inputs = z  # the RNN's (s_k, u_k), noised in training
+        if self.training:
+            self._update_noise_covariance(z, valid)
             noise = torch.randn_like(inputs) @ covariance_root(self.noise_covariance).T
             inputs = inputs + self.config.noise_scale * noise
-        pb = self.parametric_bias[episodes][:, None].expand(-1, steps, -1)
-        prediction, _ = self.rnn(torch.cat([inputs, pb], dim=-1))
+        pb = self.parametric_bias[episodes][:, None].expand(-1, frames, -1)
+        prediction, _ = self.rnn(torch.cat([inputs, pb], dim=-1))  # step k predicts (s_k+1, a_k)
 
         n_s = self.config.latent_dim
-        latent_error = ((prediction[..., :n_s] - latent[:, 1:]) ** 2).sum(-1) * obs_valid[:, 1:]
-        action_error = ((prediction[..., n_s:] - action) ** 2).sum(-1) * action_valid
-        latent_count = obs_valid[:, 1:].sum() * n_s
-        action_count = action_valid.sum() * self.action_dim
-        prediction_loss = (latent_error.sum() + action_error.sum()) / (latent_count + action_count)
-        loss = prediction_loss + self.config.reconstruction_weight * reconstruction_loss
+        latent_valid = valid[:, 1:] & valid[:, :-1]
+        latent_error = ((prediction[:, :-1, :n_s] - latent[:, 1:]) ** 2).sum(-1) * latent_valid
+        action_error = ((prediction[..., n_s:] - action) ** 2).sum(-1) * valid
+        latent_count = latent_valid.sum() * n_s
+        action_count = valid.sum() * self.action_dim
+        loss = (latent_error.sum() + action_error.sum()) / (latent_count + action_count)
         return loss, {
-            "prediction_loss": prediction_loss.item(),
+            "prediction_loss": loss.item(),
             "latent_loss": (latent_error.sum() / latent_count.clamp_min(1)).item(),
             "action_loss": (action_error.sum() / action_count.clamp_min(1)).item(),
-            "reconstruction_loss": reconstruction_loss.item(),
         }
+
+    @torch.no_grad()
+    def _frozen_latents(self, images: Tensor, image_rows: tuple[Tensor, Tensor], valid: Tensor,
+                        last_index: Tensor | None) -> Tensor:
+        """(N, N_s) latents of the N valid frames ``images[image_rows]`` from the frozen autoencoder.
+
+        ``valid`` (B, T+1) is the mask with each prefix's valid frames first; with ``last_index`` (B,),
+        the dataset index of each prefix's last frame, latents are cached by dataset index (a prefix's
+        valid frames are consecutive frames of one episode) and only frames not seen before are encoded.
+        """
+        self.autoencoder.eval()
+        if last_index is None or self.trains_autoencoder:
+            return self.autoencoder.encode(self._resize(images[image_rows]))
+        counts = valid.sum(dim=1, keepdim=True)
+        positions = torch.arange(valid.shape[1], device=valid.device)
+        frame_index = (last_index.reshape(-1, 1) - counts + 1 + positions)[valid]  # (N,)
+        size = int(frame_index.max()) + 1
+        if self._latent_cache is None or len(self._latent_cache) < size:
+            grown = images.new_full((size, self.config.latent_dim), float("nan"))
+            if self._latent_cache is not None:
+                grown[: len(self._latent_cache)] = self._latent_cache
+            self._latent_cache = grown
+        missing = self._latent_cache[frame_index, 0].isnan()
+        if missing.any():
+            rows = (image_rows[0][missing], image_rows[1][missing])
+            self._latent_cache[frame_index[missing]] = self.autoencoder.encode(self._resize(images[rows]))
+        return self._latent_cache[frame_index]
+
+    def _reconstruction_loss(self, images: Tensor, valid: Tensor) -> tuple[Tensor, dict]:
+        """First-stage loss: MSE of the autoencoder on ``reconstruction_frames`` frames drawn from the
+        valid (B, T+1) frames of ``images`` (B, T+1, 3, H, W)."""
+        self.autoencoder.train()
+        sample, frame = valid.nonzero(as_tuple=True)
+        chosen = torch.randperm(len(sample), device=images.device)[: self.config.reconstruction_frames]
+        frames = self._resize(images[sample[chosen], frame[chosen]])
+        loss = F.mse_loss(self.autoencoder.decode(self.autoencoder.encode(frames)), frames)
+        return loss, {"reconstruction_loss": loss.item()}
 
     @torch.no_grad()
     def _update_noise_covariance(self, z: Tensor, valid: Tensor) -> None:
