@@ -12,7 +12,7 @@ is_python312 = $(if $(1),$(shell $(1) -c 'import sys; sys.exit(sys.version_info[
 PYTHON_CANDIDATES = python3.12 $(sort $(wildcard $(HOME)/.pyenv/versions/3.12*/bin/python3.12))
 PYTHON ?= $(firstword $(foreach p,$(PYTHON_CANDIDATES),$(call is_python312,$(p))))
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test demo rnnpb bench clean
 
 setup: $(STAMP)
 
@@ -36,9 +36,25 @@ test: setup
 demo: setup
 	$(RUN_ENV) $(VENV)/bin/fls demo --out outputs/demo
 
+# The imitation experiment on the demo's constrained dataset (run `make demo` first): RNNPB trained by
+# lerobot-train on CPU, then `fls evaluate` on every source peg. About 33 min on 2 cores.
+RNNPB_DATA := outputs/demo/datasets/constrained
+RNNPB_OUT := outputs/rnnpb
+RNNPB_STEPS ?= 1600
+rnnpb: setup
+	@test -d $(RNNPB_DATA) || { echo "error: $(RNNPB_DATA) is missing: run make demo first" >&2; exit 1; }
+	rm -rf $(RNNPB_OUT)
+	OMP_NUM_THREADS=1 $(RUN_ENV) $(VENV)/bin/lerobot-train --policy.type=rnnpb --dataset.repo_id=local/fls \
+	  --dataset.root=$(RNNPB_DATA) --dataset.video_backend=pyav --policy.device=cpu --policy.push_to_hub=false \
+	  --batch_size=8 --num_workers=2 --seed=0 --steps=$(RNNPB_STEPS) --save_freq=200 --wandb.enable=false \
+	  --output_dir=$(RNNPB_OUT)/train
+	$(RUN_ENV) $(VENV)/bin/fls evaluate --policy-path $(RNNPB_OUT)/train/checkpoints/last/pretrained_model \
+	  --out $(RNNPB_OUT)/eval
+
 bench: setup
 	$(RUN_ENV) $(VENV)/bin/python benchmarks/env_throughput.py
 	$(RUN_ENV) $(VENV)/bin/python benchmarks/collection_time.py
+	OMP_NUM_THREADS=1 $(RUN_ENV) $(VENV)/bin/python benchmarks/policy_latency.py
 
 clean:
 	rm -rf $(VENV) outputs build .pytest_cache .hypothesis
