@@ -41,9 +41,12 @@ class RNNPBConfig(PreTrainedConfig):
       starts from a zero state at the episode's first frame, exactly as ``reset()`` leaves it at
       execution, and runs to frame t. With ``sequence_length`` at least the longest episode
       (default 400, the env's episode length) every sample starts at frame 0. Measured on the
-      12-demonstration constrained dataset: the same network trained on 32- or 96-step windows
-      that start anywhere stalled above the ring in closed loop (0 of 3 episodes lifted the ring,
-      one per source peg); trained from the episode's start it lifted and handed over in 2 of 3. Padded frames are left out of every loss term and of the noise covariance.
+      12-demonstration constrained dataset, with one frozen autoencoder: the RNN trained on 32- or
+      96-step windows that start anywhere stalled above the ring in closed loop (0 of 3 episodes,
+      one per source peg, lifted it); trained from the episode's start it lifted and handed over in
+      2 of 3. Padded frames are left out of every loss term and of the noise covariance.
+    - Second-stage latents are cached by the frames' dataset index (the batch's ``index`` gives a
+      prefix's last frame): the frozen autoencoder encodes each frame once per run.
     - Parametric bias: one learnable vector p_k (``pb_dim``, default 4: a few dimensions for the
       style of a demonstration; the paper does not give N_p) per training episode, a parameter table
       of ``num_train_episodes`` rows, zero-initialized, indexed by the batch's ``episode_index`` and
