@@ -27,6 +27,11 @@ class EvaluationError(FLSError):
     """A policy checkpoint is missing or ``lerobot-eval`` failed on it."""
 
 
+def stage_rate(max_stages: list[int], stage: int) -> float:
+    """Fraction of the episodes whose highest stage (``max_stages``) is ``stage`` or beyond."""
+    return float(np.mean(np.asarray(max_stages) >= stage))
+
+
 @dataclass
 class PegEvaluation:
     """Highest stage reached per episode (0 to 3) on one source peg, and the seeds used."""
@@ -37,7 +42,7 @@ class PegEvaluation:
 
     def stage_rate(self, stage: int) -> float:
         """Fraction of the episodes that reached ``stage`` or beyond."""
-        return float(np.mean(np.asarray(self.max_stages) >= stage))
+        return stage_rate(self.max_stages, stage)
 
 
 def run_lerobot_eval(policy_path: Path, source_peg: int, episodes: int, seed: int, output_dir: Path,
@@ -80,13 +85,13 @@ def evaluate_policy(policy_path: str | Path, output_dir: str | Path, episodes_pe
     n_pegs = len(BoardLayout.simplified().source_pegs_m)
     pegs = [run_lerobot_eval(policy_path, peg, episodes_per_peg, seed, output_dir / f"source_peg_{peg}",
                              min(batch_size, episodes_per_peg), device, episode_length) for peg in range(n_pegs)]
-    all_stages = PegEvaluation(-1, [s for p in pegs for s in p.max_stages], [])
+    all_stages = [stage for peg in pegs for stage in peg.max_stages]
     report = {
         "policy_path": str(policy_path),
         "episodes_per_peg": episodes_per_peg,
         "seed": seed,
         "episode_length": episode_length,
-        "stage_rates": {STAGE_NAMES[s]: all_stages.stage_rate(s) for s in REPORTED_STAGES},
+        "stage_rates": {STAGE_NAMES[s]: stage_rate(all_stages, s) for s in REPORTED_STAGES},
         "stage_rates_per_source_peg": {
             str(p.source_peg): {STAGE_NAMES[s]: p.stage_rate(s) for s in REPORTED_STAGES} for p in pegs
         },
