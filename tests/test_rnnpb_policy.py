@@ -39,19 +39,21 @@ def meta(dataset_root) -> LeRobotDatasetMetadata:
 
 
 def small_config(**overrides) -> RNNPBConfig:
-    """Short prefixes; the RNN stage from the first update unless ``autoencoder_steps`` says otherwise."""
-    return RNNPBConfig(device="cpu", sequence_length=STEPS, **{"autoencoder_steps": 0, **overrides})
+    """Short prefixes; the RNN stage from the first update unless ``autoencoder_steps`` says otherwise;
+    every sequence trains with its episode's p_k unless ``pb_dropout`` says otherwise."""
+    return RNNPBConfig(device="cpu", sequence_length=STEPS,
+                       **{"autoencoder_steps": 0, "pb_dropout": 0.0, **overrides})
 
 
-def make_batch(meta, root, cfg: RNNPBConfig, episodes: list[int] | None = None) -> dict:
+def make_batch(meta, root, cfg: RNNPBConfig, episodes: list[int] | None = None, first_frames: bool = False) -> dict:
     """Preprocessed batch of prefixes ending at the first, the third, a middle and the last frame of each
-    episode (the first two padded before the episode's start)."""
+    episode (the first two padded before the episode's start); ``first_frames``: only the first."""
     dataset = LeRobotDataset(REPO_ID, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta),
                              video_backend="pyav")
     indices = []
     for ep in episodes if episodes is not None else range(meta.total_episodes):
         start, end = meta.episodes["dataset_from_index"][ep], meta.episodes["dataset_to_index"][ep]
-        indices += [start, start + 2, (start + end) // 2, end - 1]
+        indices += [start] if first_frames else [start, start + 2, (start + end) // 2, end - 1]
     preprocessor, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
     return preprocessor(default_collate([dataset[i] for i in indices]))
 
@@ -91,7 +93,9 @@ def test_default_config_builds_the_papers_network(meta):
     n_s, n_u, n_p = 12, 8, 4
     linear = [(m.in_features, m.out_features) for m in policy.rnn.modules() if isinstance(m, nn.Linear)]
     assert linear == [(n_u + n_s + n_p, 500), (500, 300), (300, 100),
-                      (100, 100), (100, 300), (300, 500), (500, n_u + n_s)]
+                      (100, 100), (100, 300), (300, 500), (500, n_s + cfg.action_horizon * n_u)]
+    paper_output = make_policy(make_policy_config("rnnpb", device="cpu", action_horizon=1), ds_meta=meta)
+    assert paper_output.rnn.output_layers[-2].out_features == n_u + n_s
     assert (policy.rnn.lstm.input_size, policy.rnn.lstm.hidden_size, policy.rnn.lstm.num_layers) == (100, 100, 2)
     assert all(isinstance(m, nn.Tanh) for m in list(policy.rnn.output_layers)[1::2])
     assert policy.parametric_bias.shape == (meta.total_episodes, n_p)
@@ -155,6 +159,42 @@ def test_parametric_bias_gradient_reaches_only_the_batch_episodes(meta, dataset_
         assert grad[episode].abs().sum() > 0
         others = [k for k in range(meta.total_episodes) if k != episode]
         assert torch.count_nonzero(grad[others]) == 0
+
+
+def test_action_horizon_heads_learn_later_actions_where_the_prefix_has_them(meta, dataset_root, batch):
+    n_s, n_u, horizon = 12, 8, 3
+    policy = make_policy(small_config(action_horizon=horizon), ds_meta=meta)
+    output = policy.rnn.output_layers[-2]
+    assert output.out_features == n_s + horizon * n_u
+    heads = [slice(n_s + h * n_u, n_s + (h + 1) * n_u) for h in range(horizon)]
+
+    # A prefix that ends at an episode's first frame holds one action: a target for head 0 only.
+    loss, _ = policy(make_batch(meta, dataset_root, policy.config, first_frames=True))
+    loss.backward()
+    assert output.weight.grad[heads[0]].abs().sum() > 0
+    assert all(torch.count_nonzero(output.weight.grad[head]) == 0 for head in heads[1:])
+
+    policy.zero_grad()
+    policy(batch)[0].backward()
+    assert all(output.weight.grad[head].abs().sum() > 0 for head in heads)
+    policy.eval()
+    assert policy.select_action(observation(2)).shape == (2, n_u)
+
+
+def test_dropped_parametric_bias_trains_the_zero_input(meta, batch):
+    """With pb_dropout=1 every sequence runs with p = 0: the same loss as zero biases, and no gradient to p."""
+    dropped = make_policy(small_config(pb_dropout=1.0), ds_meta=meta)
+    with torch.no_grad():
+        dropped.parametric_bias.normal_()
+    zero = make_policy(small_config(), ds_meta=meta)
+    zero.load_state_dict({**dropped.state_dict(), "parametric_bias": torch.zeros_like(dropped.parametric_bias)})
+    torch.manual_seed(0)
+    loss, _ = dropped(batch)
+    torch.manual_seed(0)
+    zero_loss, _ = zero(batch)
+    loss.backward()
+    assert loss.item() == zero_loss.item()
+    assert torch.count_nonzero(dropped.parametric_bias.grad) == 0
 
 
 def test_cached_latents_equal_encoding_every_frame(meta, dataset_root):
@@ -372,7 +412,8 @@ def test_processors_refuse_missing_or_mismatched_stats(meta):
      {"execution_pb": [0.0, 0.0]}, {"execution_pb": [0.0] * 4, "execution_pb_episode": 0},
      {"execution_pb_episode": 3, "num_train_episodes": 3}, {"noise_covariance_momentum": 0.0},
      {"noise_scale": -0.1}, {"binary_action_indices": (6, 6)}, {"optimizer_lr": 0.0}, {"autoencoder_steps": -1},
-     {"reconstruction_frames": 0}],
+     {"reconstruction_frames": 0}, {"pb_dropout": -0.1}, {"pb_dropout": 1.5},
+     {"action_horizon": 0}],
     ids=str,
 )
 def test_invalid_config_raises(overrides):

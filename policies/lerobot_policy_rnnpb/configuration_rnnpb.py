@@ -54,6 +54,21 @@ class RNNPBConfig(PreTrainedConfig):
       (Adam's running moments still move their p_k a little for a few steps).
     - Execution p: zeros (the average motion, the paper's choice) unless ``execution_pb`` gives the
       vector or ``execution_pb_episode`` names the training episode whose learned p to use.
+    - p = 0 is trained (``pb_dropout``, default 0.5): that fraction of second-stage sequences runs
+      with p = 0 instead of its p_k. Trained with p_k only, as in the paper, the biases of this
+      dataset's demonstrations encode their source peg, and p = 0 replays the motion of one peg
+      whatever the image shows: on the 12-demonstration constrained dataset (2200 updates) p = 0
+      lifted the ring from peg 0 / 1 / 2 in 0 / 100 / 0 % of 10 episodes, the learned p of a peg-0
+      demonstration in 80 % from peg 0. With ``pb_dropout=0.5``: 0 / 90 / 90 %.
+    - Each step also predicts the next ``action_horizon`` - 1 actions (an auxiliary target; only
+      u_{t+1} is executed). With the paper's one-step output the network learns to continue the
+      motion its input u_t shows (u_t is the previous target, up to the tracking lag) and starts a
+      motion only once the input moves: teacher-forced on a demonstration, its descent after the
+      surgeon's pause above the ring lags the data by a step, and in closed loop, where nothing
+      moves, it hovers above the ring for good. Targets 10 steps (1 s) ahead exist during the pause
+      and need the LSTM to time it. Measured with one frozen autoencoder, 1800 RNN updates, 5
+      episodes per source peg: H = 1 lifted the ring in 60 % and 67 % (two seeds), never from
+      peg 0; H = 10 in 87 %.
     - Training noise: Sigma is the covariance of the step-to-step differences of z = (s, u) (the
       normalized ``observation.state`` for u, the frozen autoencoder's latents for s), estimated from
       each second-stage batch's valid consecutive pairs and averaged over batches with an exponential
@@ -105,8 +120,11 @@ class RNNPBConfig(PreTrainedConfig):
     lstm_layers: int = 2
     """Number of stacked LSTM layers."""
     rnn_output_dims: tuple[int, ...] = (100, 300, 500)
-    """Units of the fully connected layers between the LSTM and the output (N_s + N_u); every fully
+    """Units of the fully connected layers between the LSTM and the output (N_s + H N_u); every fully
     connected layer, the output included, has a tanh."""
+    action_horizon: int = 10
+    """H, actions each step predicts, u_{t+1} .. u_{t+H} (the output layer has N_s + H N_u units);
+    only u_{t+1} is executed. The paper: 1; see the class docstring."""
     pb_dim: int = 4
     """N_p, dimension of the parametric bias (the paper does not give it)."""
     num_train_episodes: int | None = None
@@ -116,6 +134,10 @@ class RNNPBConfig(PreTrainedConfig):
     """p used at execution (``pb_dim`` values); None: zeros, or see ``execution_pb_episode``."""
     execution_pb_episode: int | None = None
     """Training episode whose learned p is used at execution; exclusive with ``execution_pb``."""
+    pb_dropout: float = 0.5
+    """Probability that a second-stage training sequence runs with p = 0 instead of its episode's p_k,
+    so that p = 0, the execution default, is a trained input: the average of all demonstrations,
+    conditioned on the image. 0 trains every sequence with its p_k, as in the paper."""
 
     # Training.
     sequence_length: int = 400
@@ -148,7 +170,7 @@ class RNNPBConfig(PreTrainedConfig):
             if len(dims) == 0 or min(dims) <= 0:
                 raise ValueError(f"{name} must be a non-empty list of positive sizes, got {dims}")
         for name in ("ae_hidden_dim", "latent_dim", "lstm_dim", "lstm_layers", "pb_dim", "sequence_length",
-                     "reconstruction_frames"):
+                     "reconstruction_frames", "action_horizon"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.num_train_episodes is not None and self.num_train_episodes <= 0:
@@ -167,6 +189,8 @@ class RNNPBConfig(PreTrainedConfig):
                 )
         if self.autoencoder_steps < 0 or self.noise_scale < 0:
             raise ValueError("autoencoder_steps and noise_scale must be >= 0")
+        if not 0 <= self.pb_dropout <= 1:
+            raise ValueError(f"pb_dropout is a probability in [0, 1], got {self.pb_dropout}")
         if not 0 < self.noise_covariance_momentum <= 1:
             raise ValueError(f"noise_covariance_momentum must be in (0, 1], got {self.noise_covariance_momentum}")
         if self.optimizer_lr <= 0:

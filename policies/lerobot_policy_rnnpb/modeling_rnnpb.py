@@ -168,8 +168,9 @@ class RNNPBPolicy(PreTrainedPolicy):
 
         self.autoencoder = ImageAutoencoder(config.image_size, config.conv_channels, config.ae_hidden_dim,
                                             config.latent_dim)
-        self.rnn = RNNPBNetwork(noised_dim + config.pb_dim, config.latent_dim + self.action_dim,
-                                config.rnn_input_dims, config.lstm_dim, config.lstm_layers, config.rnn_output_dims)
+        output_dim = config.latent_dim + config.action_horizon * self.action_dim  # s_t+1, u_t+1 .. u_t+H
+        self.rnn = RNNPBNetwork(noised_dim + config.pb_dim, output_dim, config.rnn_input_dims, config.lstm_dim,
+                                config.lstm_layers, config.rnn_output_dims)
         # (num_train_episodes, N_p): p_k of training episode k, zero-initialized.
         self.parametric_bias = nn.Parameter(torch.zeros(config.num_train_episodes, config.pb_dim))
         # (D, D) moving estimate of Sigma, the covariance of the step differences of z = (s, u), and
@@ -226,7 +227,7 @@ class RNNPBPolicy(PreTrainedPolicy):
         pb = self.execution_pb().expand(n, -1)
         x = torch.cat([latent, state, pb], dim=-1)[:, None]
         prediction, self._recurrent_state = self.rnn(x, self._recurrent_state)
-        return prediction[:, :, self.config.latent_dim:]
+        return prediction[:, :, self.config.latent_dim:self.config.latent_dim + self.action_dim]
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
@@ -282,20 +283,30 @@ class RNNPBPolicy(PreTrainedPolicy):
             self._update_noise_covariance(z, valid)
             noise = torch.randn_like(inputs) @ covariance_root(self.noise_covariance).T
             inputs = inputs + self.config.noise_scale * noise
-        pb = self.parametric_bias[episodes][:, None].expand(-1, frames, -1)
-        prediction, _ = self.rnn(torch.cat([inputs, pb], dim=-1))  # step k predicts (s_k+1, a_k)
+        pb = self.parametric_bias[episodes]  # (B, N_p)
+        if self.training and self.config.pb_dropout > 0:
+            kept = torch.rand(len(episodes), 1, device=pb.device) >= self.config.pb_dropout
+            pb = pb * kept  # dropped sequences run with p = 0, the execution default
+        pb = pb[:, None].expand(-1, frames, -1)
+        prediction, _ = self.rnn(torch.cat([inputs, pb], dim=-1))  # step k: s_k+1, a_k .. a_k+H-1
 
         n_s = self.config.latent_dim
         latent_valid = valid[:, 1:] & valid[:, :-1]
         latent_error = ((prediction[:, :-1, :n_s] - latent[:, 1:]) ** 2).sum(-1) * latent_valid
-        action_error = ((prediction[..., n_s:] - action) ** 2).sum(-1) * valid
+        # Head h at step k predicts a_{k+h}; head 0 is the one executed.
+        action_error = action.new_zeros(())
+        action_count = valid.new_zeros((), dtype=torch.long)
+        for h in range(min(self.config.action_horizon, frames)):
+            head = prediction[:, : frames - h, n_s + h * self.action_dim:n_s + (h + 1) * self.action_dim]
+            head_valid = valid[:, h:] & valid[:, : frames - h]
+            action_error = action_error + (((head - action[:, h:]) ** 2).sum(-1) * head_valid).sum()
+            action_count = action_count + head_valid.sum() * self.action_dim
         latent_count = latent_valid.sum() * n_s
-        action_count = valid.sum() * self.action_dim
-        loss = (latent_error.sum() + action_error.sum()) / (latent_count + action_count)
+        loss = (latent_error.sum() + action_error) / (latent_count + action_count)
         return loss, {
             "prediction_loss": loss.item(),
             "latent_loss": (latent_error.sum() / latent_count.clamp_min(1)).item(),
-            "action_loss": (action_error.sum() / action_count.clamp_min(1)).item(),
+            "action_loss": (action_error / action_count.clamp_min(1)).item(),
         }
 
     @torch.no_grad()
