@@ -59,7 +59,7 @@ class RNNPBConfig(PreTrainedConfig):
       dataset's demonstrations encode their source peg, and p = 0 replays the motion of one peg
       whatever the image shows: on the 12-demonstration constrained dataset (2200 updates) p = 0
       lifted the ring from peg 0 / 1 / 2 in 0 / 100 / 0 % of 10 episodes, the learned p of a peg-0
-      demonstration in 80 % from peg 0. With ``pb_dropout=0.5``: 0 / 90 / 90 %.
+      demonstration in 80 % from peg 0. With ``pb_dropout=0.5`` (and a one-step output): 0 / 90 / 90 %.
     - Each step also predicts the next ``action_horizon`` - 1 actions (an auxiliary target; only
       u_{t+1} is executed). With the paper's one-step output the network learns to continue the
       motion its input u_t shows (u_t is the previous target, up to the tracking lag) and starts a
@@ -68,7 +68,7 @@ class RNNPBConfig(PreTrainedConfig):
       moves, it hovers above the ring for good. Targets 10 steps (1 s) ahead exist during the pause
       and need the LSTM to time it. Measured with one frozen autoencoder, 1800 RNN updates, 5
       episodes per source peg: H = 1 lifted the ring in 60 % and 67 % (two seeds), never from
-      peg 0; H = 10 in 87 %.
+      peg 0; H = 10 in 87 % and 93 %. Full ``lerobot-train`` runs vary more (README).
     - Training noise: Sigma is the covariance of the step-to-step differences of z = (s, u) (the
       normalized ``observation.state`` for u, the frozen autoencoder's latents for s), estimated from
       each second-stage batch's valid consecutive pairs and averaged over batches with an exponential
