@@ -67,7 +67,7 @@ class RNNPBConfig(PreTrainedConfig):
       surgeon's pause above the ring lags the data by a step, and in closed loop, where nothing
       moves, it hovers above the ring for good. Targets 10 steps (1 s) ahead exist during the pause
       and need the LSTM to time it. Measured with one frozen autoencoder, 1800 RNN updates, 5
-      episodes per source peg: H = 1 lifted the ring in 60 % and 67 % (two seeds), never from
+      episodes per source peg: H = 1 lifted the ring in 0, 60 and 67 % (three seeds), never from
       peg 0; H = 10 in 87 % and 93 %. Full ``lerobot-train`` runs vary more (README).
     - Training noise: Sigma is the covariance of the step-to-step differences of z = (s, u) (the
       normalized ``observation.state`` for u, the frozen autoencoder's latents for s), estimated from
