@@ -197,6 +197,57 @@ def test_dropped_parametric_bias_trains_the_zero_input(meta, batch):
     assert torch.count_nonzero(dropped.parametric_bias.grad) == 0
 
 
+def _train_step(policy: RNNPBPolicy, optimizer: torch.optim.Optimizer, batch: dict) -> None:
+    """One lerobot-train update: loss, backward, optimizer step, then the policy's ``update()``."""
+    policy(batch)[0].backward()
+    optimizer.step()
+    optimizer.zero_grad()
+    policy.update()
+
+
+def test_weight_average_follows_the_second_stage_and_runs_at_execution(meta, batch):
+    policy = make_policy(small_config(autoencoder_steps=1, ema_decay=0.9), ds_meta=meta)
+    optimizer = torch.optim.Adam(policy.get_optim_params(), lr=1e-2)
+    assert not any(p is q for p in policy.get_optim_params() for q in policy.rnn_average.parameters())
+    policy.train()
+    _train_step(policy, optimizer, batch)  # first stage: the average is not touched
+    assert policy.averaged_updates == 0 and not policy.uses_average
+    _train_step(policy, optimizer, batch)  # first second-stage update: a copy
+    assert policy.averaged_updates == 1
+    for average, current in zip(policy.rnn_average.parameters(), policy.rnn.parameters(), strict=True):
+        assert torch.equal(average, current)
+    assert torch.equal(policy.parametric_bias_average, policy.parametric_bias)
+    before = [p.clone() for p in policy.rnn_average.parameters()]
+    _train_step(policy, optimizer, batch)  # then the decay of update 1 is min(0.9, 2 / 11)
+    weight = 1 - 2 / 11
+    for average, old, current in zip(policy.rnn_average.parameters(), before, policy.rnn.parameters(), strict=True):
+        torch.testing.assert_close(average, old + weight * (current - old))
+        assert not torch.equal(average, current)
+
+    policy.eval()
+    obs = observation(2)
+    action = policy.select_action(obs)
+    policy.reset()
+    latent = policy.autoencoder.encode(obs[CAMERA])
+    x = torch.cat([latent, obs[OBS_STATE], torch.zeros(2, 4)], dim=-1)[:, None]
+    expected, _ = policy.rnn_average(x)
+    torch.testing.assert_close(action, expected[:, 0, 12:20])
+    last, _ = policy.rnn(x)
+    assert not torch.allclose(action, last[:, 0, 12:20])
+
+
+def test_without_weight_average_execution_runs_the_last_weights(meta, batch):
+    policy = make_policy(small_config(ema_decay=0.0), ds_meta=meta)
+    optimizer = torch.optim.Adam(policy.get_optim_params(), lr=1e-2)
+    policy.train()
+    _train_step(policy, optimizer, batch)
+    assert policy.averaged_updates == 0 and not policy.uses_average
+    policy.eval()
+    obs = observation(2)
+    x = torch.cat([policy.autoencoder.encode(obs[CAMERA]), obs[OBS_STATE], torch.zeros(2, 4)], dim=-1)[:, None]
+    torch.testing.assert_close(policy.select_action(obs), policy.rnn(x)[0][:, 0, 12:20])
+
+
 def test_cached_latents_equal_encoding_every_frame(meta, dataset_root):
     """The second stage caches latents by dataset index; overlapping prefixes must read the right ones."""
     cfg = small_config()
@@ -339,6 +390,12 @@ def test_execution_pb_choices(meta, batch):
     policy.config.execution_pb_episode = None
     policy.config.execution_pb = [0.5, 0.0, -0.5, 1.0]
     assert torch.equal(policy.execution_pb(), torch.tensor([0.5, 0.0, -0.5, 1.0]))
+    policy.config.execution_pb = None
+    policy.config.execution_pb_episode = 0
+    with torch.no_grad():
+        policy.parametric_bias_average.copy_(-policy.parametric_bias)
+        policy.averaged_updates.fill_(1)
+    assert torch.equal(policy.execution_pb(), -torch.arange(4.0)), "execution reads the averaged p"
     with pytest.raises(ValueError, match="not a training episode"):
         make_policy(small_config(execution_pb_episode=2), ds_meta=meta)
 
@@ -346,14 +403,12 @@ def test_execution_pb_choices(meta, batch):
 def test_save_and_load_round_trip_is_exact(meta, batch, tmp_path):
     cfg = small_config(execution_pb_episode=1, autoencoder_steps=1)
     policy = make_policy(cfg, ds_meta=meta)
-    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    optimizer = torch.optim.Adam(policy.get_optim_params(), lr=1e-3)
     policy.train()
-    for _ in range(2):
-        policy(batch)[0].backward()
-        optimizer.step()
-        optimizer.zero_grad()
+    for _ in range(3):
+        _train_step(policy, optimizer, batch)
     assert torch.count_nonzero(policy.parametric_bias) > 0
-    assert policy.training_updates == 2
+    assert policy.training_updates == 3 and policy.averaged_updates == 2
     policy.save_pretrained(tmp_path)
     preprocessor, postprocessor = make_pre_post_processors(cfg, dataset_stats=meta.stats)
     preprocessor.save_pretrained(tmp_path)
@@ -413,7 +468,7 @@ def test_processors_refuse_missing_or_mismatched_stats(meta):
      {"execution_pb_episode": 3, "num_train_episodes": 3}, {"noise_covariance_momentum": 0.0},
      {"noise_scale": -0.1}, {"binary_action_indices": (6, 6)}, {"optimizer_lr": 0.0}, {"autoencoder_steps": -1},
      {"reconstruction_frames": 0}, {"pb_dropout": -0.1}, {"pb_dropout": 1.5},
-     {"action_horizon": 0}],
+     {"action_horizon": 0}, {"ema_decay": -0.1}, {"ema_decay": 1.0}],
     ids=str,
 )
 def test_invalid_config_raises(overrides):

@@ -148,6 +148,11 @@ class RNNPBConfig(PreTrainedConfig):
     noise_covariance_momentum: float = 0.05
     """Weight of each training batch's estimate in the moving average of Sigma; the first batch
     sets Sigma outright."""
+    ema_decay: float = 0.995
+    """Decay of the exponential moving average of the RNN's weights and the parametric biases over the
+    second stage's updates; execution uses the average. The first second-stage update copies the
+    weights, update n >= 1 of the stage decays by min(ema_decay, (1 + n) / (10 + n)) (a warm-up, so
+    that a short stage is not dominated by its first weights). 0 executes the last update's weights."""
     optimizer_lr: float = 1e-3
     """Adam learning rate (Adam as in the paper, no weight decay, so p_k is not pulled to 0)."""
 
@@ -189,6 +194,8 @@ class RNNPBConfig(PreTrainedConfig):
                 )
         if self.autoencoder_steps < 0 or self.noise_scale < 0:
             raise ValueError("autoencoder_steps and noise_scale must be >= 0")
+        if not 0 <= self.ema_decay < 1:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if not 0 <= self.pb_dropout <= 1:
             raise ValueError(f"pb_dropout is a probability in [0, 1], got {self.pb_dropout}")
         if not 0 < self.noise_covariance_momentum <= 1:

@@ -6,6 +6,7 @@ N_p parametric bias, D = N_s + N_x (the noised inputs z = (s, u)).
 
 from __future__ import annotations
 
+import copy
 from typing import TYPE_CHECKING
 
 import torch
@@ -173,6 +174,11 @@ class RNNPBPolicy(PreTrainedPolicy):
                                 config.lstm_layers, config.rnn_output_dims)
         # (num_train_episodes, N_p): p_k of training episode k, zero-initialized.
         self.parametric_bias = nn.Parameter(torch.zeros(config.num_train_episodes, config.pb_dim))
+        # Exponential moving averages of the RNN and of the parametric biases over the second stage's
+        # updates (``ema_decay``), used at execution, and the number of updates averaged so far.
+        self.rnn_average = copy.deepcopy(self.rnn).requires_grad_(False)
+        self.register_buffer("parametric_bias_average", torch.zeros_like(self.parametric_bias))
+        self.register_buffer("averaged_updates", torch.zeros((), dtype=torch.long))
         # (D, D) moving estimate of Sigma, the covariance of the step differences of z = (s, u), and
         # the number of training batches that have updated it.
         self.register_buffer("noise_covariance", torch.zeros(noised_dim, noised_dim))
@@ -185,8 +191,27 @@ class RNNPBPolicy(PreTrainedPolicy):
         self._latent_cache: Tensor | None = None
         self.reset()
 
-    def get_optim_params(self) -> dict:
-        return self.parameters()
+    def get_optim_params(self) -> list[nn.Parameter]:
+        """The trained parameters: the autoencoder, the RNN and the parametric biases (not the averages)."""
+        return [p for name, p in self.named_parameters() if not name.startswith("rnn_average.")]
+
+    @torch.no_grad()
+    def update(self) -> None:
+        """Moves the weight averages towards the current weights; lerobot-train calls it after every
+        optimizer step. First-stage updates leave them alone; the first second-stage update copies."""
+        if self.config.ema_decay == 0 or self.training_updates <= self.config.autoencoder_steps:
+            return
+        n = int(self.averaged_updates)
+        weight = 1.0 if n == 0 else 1.0 - min(self.config.ema_decay, (1 + n) / (10 + n))
+        for average, current in zip(self.rnn_average.parameters(), self.rnn.parameters(), strict=True):
+            average.lerp_(current, weight)
+        self.parametric_bias_average.lerp_(self.parametric_bias, weight)
+        self.averaged_updates += 1
+
+    @property
+    def uses_average(self) -> bool:
+        """Whether execution runs the weight averages (``ema_decay`` > 0 and at least one update averaged)."""
+        return self.config.ema_decay > 0 and bool(self.averaged_updates > 0)
 
     def reset(self) -> None:
         """Forget the LSTM state; call at every env reset (lerobot-eval does)."""
@@ -202,7 +227,8 @@ class RNNPBPolicy(PreTrainedPolicy):
         if self.config.execution_pb is not None:
             return self.parametric_bias.new_tensor(self.config.execution_pb)
         if self.config.execution_pb_episode is not None:
-            return self.parametric_bias[self.config.execution_pb_episode].detach()
+            table = self.parametric_bias_average if self.uses_average else self.parametric_bias
+            return table[self.config.execution_pb_episode].detach()
         return self.parametric_bias.new_zeros(self.config.pb_dim)
 
     def _resize(self, images: Tensor) -> Tensor:
@@ -226,7 +252,8 @@ class RNNPBPolicy(PreTrainedPolicy):
         latent = self.autoencoder.encode(self._resize(images))
         pb = self.execution_pb().expand(n, -1)
         x = torch.cat([latent, state, pb], dim=-1)[:, None]
-        prediction, self._recurrent_state = self.rnn(x, self._recurrent_state)
+        rnn = self.rnn_average if self.uses_average else self.rnn
+        prediction, self._recurrent_state = rnn(x, self._recurrent_state)
         return prediction[:, :, self.config.latent_dim:self.config.latent_dim + self.action_dim]
 
     @torch.no_grad()
