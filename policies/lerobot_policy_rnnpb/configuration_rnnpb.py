@@ -69,6 +69,13 @@ class RNNPBConfig(PreTrainedConfig):
       and need the LSTM to time it. Measured with one frozen autoencoder, 1800 RNN updates, 5
       episodes per source peg: H = 1 lifted the ring in 0, 60 and 67 % (three seeds), never from
       peg 0; H = 10 in 87 % and 93 %. Full ``lerobot-train`` runs vary more (README).
+    - Execution runs an exponential moving average of the RNN's weights and the parametric biases
+      over the second stage (``ema_decay``, default 0.995: about the last 200 updates), not the last
+      update's weights. Closed-loop success swings from checkpoint to checkpoint of one run: a
+      ``lerobot-train`` run (seed 1, last weights) lifted the ring in 80 %, 40 % and 33 % of 15
+      episodes after 1800, 2000 and 2200 updates. The same 1800 RNN updates on one frozen
+      autoencoder, last weights vs the average: 80 % vs 93 % lifted (handed over 40 % vs 67 %); on
+      another autoencoder 60 % vs 80 % (0 % vs 73 %).
     - Training noise: Sigma is the covariance of the step-to-step differences of z = (s, u) (the
       normalized ``observation.state`` for u, the frozen autoencoder's latents for s), estimated from
       each second-stage batch's valid consecutive pairs and averaged over batches with an exponential
