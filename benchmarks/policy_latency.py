@@ -71,9 +71,10 @@ def select_action_latency_ms(policy, preprocessor, postprocessor, env: PegTransf
 
 
 def training_samples_per_s(policy, batches: list[dict], updates: int) -> float:
-    """Samples per second of forward + backward + Adam step, cycling over ``batches``."""
+    """Samples per second of forward + backward + Adam step (+ the policy's ``update()``, as
+    lerobot-train calls it), cycling over ``batches``."""
     policy.train()
-    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-4)
+    optimizer = torch.optim.Adam(policy.get_optim_params(), lr=1e-4)
     samples, elapsed = 0, 0.0
     for i in range(updates + 1):
         batch = batches[i % len(batches)]
@@ -82,6 +83,8 @@ def training_samples_per_s(policy, batches: list[dict], updates: int) -> float:
         loss.backward()
         optimizer.step()
         optimizer.zero_grad()
+        if callable(getattr(policy, "update", None)):
+            policy.update()
         if i > 0:  # the first update allocates
             elapsed += time.perf_counter() - start
             samples += len(batch["action"])
@@ -106,7 +109,7 @@ def measure(policy_type: str, root: Path, repo_id: str, env: PegTransferEnv, ste
         samples_per_s[stage] = training_samples_per_s(make_policy(cfg, ds_meta=meta), batches, updates)
     policy = make_policy(cfg, ds_meta=meta).eval()
     latency = select_action_latency_ms(policy, preprocessor, postprocessor, env, steps)
-    params = sum(p.numel() for p in policy.parameters())
+    params = sum(p.numel() for p in policy.parameters() if p.requires_grad)  # trained, not averages
     return {"params": params, "latency_ms": latency, "samples_per_s": samples_per_s}
 
 
