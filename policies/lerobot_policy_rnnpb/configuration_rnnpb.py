@@ -54,12 +54,18 @@ class RNNPBConfig(PreTrainedConfig):
       (Adam's running moments still move their p_k a little for a few steps).
     - Execution p: zeros (the average motion, the paper's choice) unless ``execution_pb`` gives the
       vector or ``execution_pb_episode`` names the training episode whose learned p to use.
-    - p = 0 is trained (``pb_dropout``, default 0.5): that fraction of second-stage sequences runs
+    - p = 0 is trained (``pb_dropout``, default 0.75): that fraction of second-stage sequences runs
       with p = 0 instead of its p_k. Trained with p_k only, as in the paper, the biases of this
       dataset's demonstrations encode their source peg, and p = 0 replays the motion of one peg
       whatever the image shows: on the 12-demonstration constrained dataset (2200 updates) p = 0
       lifted the ring from peg 0 / 1 / 2 in 0 / 100 / 0 % of 10 episodes, the learned p of a peg-0
       demonstration in 80 % from peg 0. With ``pb_dropout=0.5`` (and a one-step output): 0 / 90 / 90 %.
+      The more sequences run with p = 0, the less often a training seed leaves one peg out: with one
+      frozen autoencoder, 1800 RNN updates, 5 episodes per source peg, RNN seeds 1, 2, 3:
+      ``pb_dropout`` 0.5 lifted the ring in 80, 67, 93 % (seeds 0 and 4: 100 %), 0.75 in 93, 100,
+      100 %, 1.0 in 100 % each; 0.75 keeps a quarter of the sequences training their episode's p_k.
+      Full ``lerobot-train`` runs of seed 0 (the same autoencoder): 0.5 lifted 67 %, 0.75 90 % of 30
+      episodes; seed 2 with 0.75 only 40 % (README).
     - Each step also predicts the next ``action_horizon`` - 1 actions (an auxiliary target; only
       u_{t+1} is executed). With the paper's one-step output the network learns to continue the
       motion its input u_t shows (u_t is the previous target, up to the tracking lag) and starts a
@@ -141,7 +147,7 @@ class RNNPBConfig(PreTrainedConfig):
     """p used at execution (``pb_dim`` values); None: zeros, or see ``execution_pb_episode``."""
     execution_pb_episode: int | None = None
     """Training episode whose learned p is used at execution; exclusive with ``execution_pb``."""
-    pb_dropout: float = 0.5
+    pb_dropout: float = 0.75
     """Probability that a second-stage training sequence runs with p = 0 instead of its episode's p_k,
     so that p = 0, the execution default, is a trained input: the average of all demonstrations,
     conditioned on the image. 0 trains every sequence with its p_k, as in the paper."""
