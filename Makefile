@@ -46,8 +46,8 @@ rnnpb: setup
 	rm -rf $(RNNPB_OUT)
 	OMP_NUM_THREADS=1 $(RUN_ENV) $(VENV)/bin/lerobot-train --policy.type=rnnpb --dataset.repo_id=local/fls \
 	  --dataset.root=$(RNNPB_DATA) --dataset.video_backend=pyav --policy.device=cpu --policy.push_to_hub=false \
-	  --batch_size=8 --num_workers=2 --seed=0 --steps=$(RNNPB_STEPS) --save_freq=200 --wandb.enable=false \
-	  --output_dir=$(RNNPB_OUT)/train
+	  --policy.sequence_length=330 --batch_size=8 --num_workers=2 --seed=0 --steps=$(RNNPB_STEPS) --save_freq=200 \
+	  --wandb.enable=false --output_dir=$(RNNPB_OUT)/train
 	$(RUN_ENV) $(VENV)/bin/fls evaluate --policy-path $(RNNPB_OUT)/train/checkpoints/last/pretrained_model \
 	  --out $(RNNPB_OUT)/eval
 

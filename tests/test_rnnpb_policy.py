@@ -2,6 +2,7 @@
 checkpoints and processors, on a tiny dataset of scripted-oracle episodes."""
 
 import copy
+import logging
 
 import numpy as np
 import pytest
@@ -41,8 +42,8 @@ def meta(dataset_root) -> LeRobotDatasetMetadata:
 def small_config(**overrides) -> RNNPBConfig:
     """Short prefixes; the RNN stage from the first update unless ``autoencoder_steps`` says otherwise;
     every sequence trains with its episode's p_k unless ``pb_dropout`` says otherwise."""
-    return RNNPBConfig(device="cpu", sequence_length=STEPS,
-                       **{"autoencoder_steps": 0, "pb_dropout": 0.0, **overrides})
+    return RNNPBConfig(device="cpu", **{"sequence_length": STEPS, "autoencoder_steps": 0, "pb_dropout": 0.0,
+                                        **overrides})
 
 
 def make_batch(meta, root, cfg: RNNPBConfig, episodes: list[int] | None = None, first_frames: bool = False) -> dict:
@@ -100,6 +101,16 @@ def test_default_config_builds_the_papers_network(meta):
     assert all(isinstance(m, nn.Tanh) for m in list(policy.rnn.output_layers)[1::2])
     assert policy.parametric_bias.shape == (meta.total_episodes, n_p)
     assert torch.count_nonzero(policy.parametric_bias) == 0
+
+
+def test_a_sequence_length_shorter_than_an_episode_is_reported(meta, caplog):
+    longest_episode = max(meta.episodes["length"])
+    with caplog.at_level(logging.WARNING):
+        make_policy(small_config(sequence_length=longest_episode - 1), ds_meta=meta)
+    assert "sequence_length" not in caplog.text, "prefixes of the longest episode fit"
+    with caplog.at_level(logging.WARNING):
+        make_policy(small_config(sequence_length=longest_episode - 2), ds_meta=meta)
+    assert f"--policy.sequence_length={longest_episode - 1}" in caplog.text
 
 
 def test_autoencoder_restores_odd_image_sizes():

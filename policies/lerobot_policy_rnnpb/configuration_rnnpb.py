@@ -39,8 +39,8 @@ class RNNPBConfig(PreTrainedConfig):
       ``action_delta_indices`` = -sequence_length..0; LeRobot marks the frames before the episode's
       start as padding). The policy moves each sample's valid frames to the front, so the LSTM
       starts from a zero state at the episode's first frame, exactly as ``reset()`` leaves it at
-      execution, and runs to frame t. With ``sequence_length`` at least the longest episode
-      (default 400, the env's episode length) every sample starts at frame 0. Measured on the
+      execution, and runs to frame t. With ``sequence_length`` at least the longest episode minus
+      one every sample starts at frame 0. Measured on the
       12-demonstration constrained dataset, with one frozen autoencoder: the RNN trained on 32- or
       96-step windows that start anywhere stalled above the ring in closed loop (0 of 3 episodes,
       one per source peg, lifted it); trained from the episode's start it lifted and handed over in
@@ -155,7 +155,9 @@ class RNNPBConfig(PreTrainedConfig):
     # Training.
     sequence_length: int = 400
     """Frames of history per training sample before its last frame (0.1 s each at 10 fps); at least
-    the longest training episode, so that every sample starts at the episode's first frame."""
+    the longest training episode minus one, so that every sample starts at the episode's first frame
+    (the policy warns when it is shorter). The default covers any episode of the FLS env (400 steps);
+    the data loading time of an update grows with it, so fit it to the dataset (``make rnnpb``: 330)."""
     noise_scale: float = 0.3
     """Input noise is N(0, noise_scale^2 Sigma), Sigma the covariance of step differences (paper: 0.3)."""
     noise_covariance_momentum: float = 0.05

@@ -7,6 +7,7 @@ N_p parametric bias, D = N_s + N_x (the noised inputs z = (s, u)).
 from __future__ import annotations
 
 import copy
+import logging
 from typing import TYPE_CHECKING
 
 import torch
@@ -35,6 +36,14 @@ RecurrentState = tuple[Tensor, Tensor]
 def conv_output_size(size: int) -> int:
     """Output length of a kernel-3, stride-2, padding-1 convolution along an axis of ``size`` pixels."""
     return (size + 1) // 2
+
+
+class UnflattenChannelsLast(nn.Unflatten):
+    """(N, C * H * W) -> (N, C, H, W) stored channels-last, the layout the CPU's convolutions run fastest in
+    (a first-stage update of the default autoencoder takes about 20 % less time than in NCHW)."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        return super().forward(x).contiguous(memory_format=torch.channels_last)
 
 
 class ImageAutoencoder(nn.Module):
@@ -68,7 +77,7 @@ class ImageAutoencoder(nn.Module):
         decoder: list[nn.Module] = [
             nn.Linear(latent_dim, hidden_dim, bias=False), nn.BatchNorm1d(hidden_dim), nn.ReLU(),
             nn.Linear(hidden_dim, feature_dim, bias=False), nn.BatchNorm1d(feature_dim), nn.ReLU(),
-            nn.Unflatten(1, feature_shape),
+            UnflattenChannelsLast(1, feature_shape),
         ]
         # Deconvolution i undoes convolution i; output_padding restores odd/even sizes exactly.
         c_outs = (3, *channels[:-1])
@@ -84,7 +93,7 @@ class ImageAutoencoder(nn.Module):
 
     def encode(self, images: Tensor) -> Tensor:
         """(N, 3, H, W) -> (N, latent_dim)."""
-        return self.encoder(images)
+        return self.encoder(images.contiguous(memory_format=torch.channels_last))
 
     def decode(self, latent: Tensor) -> Tensor:
         """(N, latent_dim) -> (N, 3, H, W)."""
@@ -156,6 +165,13 @@ class RNNPBPolicy(PreTrainedPolicy):
                     f"has {dataset_meta.total_episodes}: train a new policy for a different dataset"
                 )
             config.num_train_episodes = dataset_meta.total_episodes
+            longest_episode = max(dataset_meta.episodes["length"])
+            if longest_episode > config.sequence_length + 1:
+                logging.warning(
+                    f"sequence_length={config.sequence_length} is shorter than the longest training episode "
+                    f"({longest_episode} frames): prefixes ending after frame {config.sequence_length} do not "
+                    f"start at the episode's first frame; set --policy.sequence_length={longest_episode - 1}"
+                )
         if config.num_train_episodes is None:
             raise ValueError("num_train_episodes is unknown: build the policy from a dataset (make_policy) "
                              "or a checkpoint, or set config.num_train_episodes")
