@@ -40,11 +40,11 @@ class RNNPBConfig(PreTrainedConfig):
       start as padding). The policy moves each sample's valid frames to the front, so the LSTM
       starts from a zero state at the episode's first frame, exactly as ``reset()`` leaves it at
       execution, and runs to frame t. With ``sequence_length`` at least the longest episode minus
-      one every sample starts at frame 0. Measured on the
-      12-demonstration constrained dataset, with one frozen autoencoder: the RNN trained on 32- or
-      96-step windows that start anywhere stalled above the ring in closed loop (0 of 3 episodes,
-      one per source peg, lifted it); trained from the episode's start it lifted and handed over in
-      2 of 3. Padded frames are left out of every loss term and of the noise covariance.
+      one every sample starts at frame 0. Measured on the 12-demonstration constrained dataset,
+      with one frozen autoencoder: the RNN trained on 32- or 96-step windows that start anywhere
+      stalled above the ring in closed loop (0 of 3 episodes, one per source peg, lifted it);
+      trained from the episode's start it lifted and handed over in 2 of 3. Padded frames are left
+      out of every loss term and of the noise covariance.
     - Second-stage latents are cached by the frames' dataset index (the batch's ``index`` gives a
       prefix's last frame): the frozen autoencoder encodes each frame once per run.
     - Parametric bias: one learnable vector p_k (``pb_dim``, default 4: a few dimensions for the
