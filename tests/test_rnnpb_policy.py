@@ -388,7 +388,27 @@ def test_reset_clears_the_recurrent_state_and_it_follows_the_eval_batch(meta):
     assert policy.recurrent_state is None
     assert torch.equal(policy.select_action(obs), first)
     policy.reset()
-    assert policy.predict_action_chunk(observation(2)).shape == (2, 1, 8)
+    assert policy.predict_action_chunk(observation(2)).shape == (2, 10, 8)
+
+
+def test_select_action_executes_head_0_or_the_temporal_ensemble_of_the_chunks(meta):
+    obs = [observation(2, seed=0), observation(2, seed=1)]
+    plain = make_policy(small_config(temporal_ensemble_coeff=None), ds_meta=meta).eval()
+    chunks = [plain.predict_action_chunk(o) for o in obs]  # (2, H, N_u) at steps 0 and 1
+    plain.reset()
+    for o, chunk in zip(obs, chunks, strict=True):
+        torch.testing.assert_close(plain.select_action(o), chunk[:, 0])
+
+    coeff = 0.5
+    ensembled = make_policy(small_config(temporal_ensemble_coeff=coeff), ds_meta=meta).eval()
+    ensembled.load_state_dict(plain.state_dict())
+    for _ in range(2):  # reset() clears the ensemble with the LSTM state
+        torch.testing.assert_close(ensembled.select_action(obs[0]), chunks[0][:, 0])
+        # Step 1 averages step 0's prediction of a_1 (the older one, weight 1) and step 1's (weight e^-coeff).
+        weight = torch.exp(torch.tensor(-coeff))
+        expected = (chunks[0][:, 1] + weight * chunks[1][:, 0]) / (1 + weight)
+        torch.testing.assert_close(ensembled.select_action(obs[1]), expected)
+        ensembled.reset()
 
 
 def test_execution_pb_choices(meta, batch):

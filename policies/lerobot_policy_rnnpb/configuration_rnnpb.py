@@ -66,15 +66,15 @@ class RNNPBConfig(PreTrainedConfig):
       100 %, 1.0 in 100 % each; 0.75 keeps a quarter of the sequences training their episode's p_k.
       Full ``lerobot-train`` runs of seed 0 (the same autoencoder): 0.5 lifted 67 %, 0.75 90 % of 30
       episodes; seed 2 with 0.75 only 40 % (README).
-    - Each step also predicts the next ``action_horizon`` - 1 actions (an auxiliary target; only
-      u_{t+1} is executed). With the paper's one-step output the network learns to continue the
-      motion its input u_t shows (u_t is the previous target, up to the tracking lag) and starts a
-      motion only once the input moves: teacher-forced on a demonstration, its descent after the
-      surgeon's pause above the ring lags the data by a step, and in closed loop, where nothing
-      moves, it hovers above the ring for good. Targets 10 steps (1 s) ahead exist during the pause
-      and need the LSTM to time it. Measured with one frozen autoencoder, 1800 RNN updates, 5
-      episodes per source peg: H = 1 lifted the ring in 0, 60 and 67 % (three seeds), never from
-      peg 0; H = 10 in 87 % and 93 %. Full ``lerobot-train`` runs vary more (README).
+    - Each step also predicts the next ``action_horizon`` - 1 actions (trained as auxiliary targets;
+      execution uses them through the temporal ensemble below). With the paper's one-step output the
+      network learns to continue the motion its input u_t shows (u_t is the previous target, up to the
+      tracking lag) and starts a motion only once the input moves: teacher-forced on a demonstration,
+      its descent after the surgeon's pause above the ring lags the data by a step, and in closed
+      loop, where nothing moves, it hovers above the ring for good. Targets 10 steps (1 s) ahead exist
+      during the pause and need the LSTM to time it. Measured with one frozen autoencoder, 1800 RNN
+      updates, 5 episodes per source peg: H = 1 lifted the ring in 0, 60 and 67 % (three seeds), never
+      from peg 0; H = 10 in 87 % and 93 %. Full ``lerobot-train`` runs vary more (README).
     - Execution runs an exponential moving average of the RNN's weights and the parametric biases
       over the second stage (``ema_decay``, default 0.995: about the last 200 updates), not the last
       update's weights. Closed-loop success swings from checkpoint to checkpoint of one run: a
@@ -82,6 +82,15 @@ class RNNPBConfig(PreTrainedConfig):
       episodes after 1800, 2000 and 2200 updates. The same 1800 RNN updates on one frozen
       autoencoder, last weights vs the average: 80 % vs 93 % lifted (handed over 40 % vs 67 %); on
       another autoencoder 60 % vs 80 % (0 % vs 73 %).
+    - Execution averages the predictions of the current action made at the last ``action_horizon``
+      steps (``temporal_ensemble_coeff``, ACT's temporal ensemble), not u_{t+1} of the current step
+      alone. Where a trained network fails, it stops above the ring with the jaws open: u_{t+1}
+      equals its input u_t, while the same step's later heads still descend (z from 10.6 mm at
+      head 1 to 4.4 mm at head 10), so the motion has a fixed point there. The ensemble mixes in
+      the older steps' later heads and moves on. The same five ``lerobot-train`` checkpoints (three
+      seeds of this code, two of an earlier one), u_{t+1} vs the ensemble, lifted the ring in
+      90 / 87 / 53 / 90 / 40 % vs 97 / 93 / 93 / 93 / 93 % of 30 episodes, placed it in
+      0 / 3 / 0 / 0 / 0 % vs 93 / 83 / 50 / 30 / 0 %.
     - Training noise: Sigma is the covariance of the step-to-step differences of z = (s, u) (the
       normalized ``observation.state`` for u, the frozen autoencoder's latents for s), estimated from
       each second-stage batch's valid consecutive pairs and averaged over batches with an exponential
@@ -137,7 +146,7 @@ class RNNPBConfig(PreTrainedConfig):
     connected layer, the output included, has a tanh."""
     action_horizon: int = 10
     """H, actions each step predicts, u_{t+1} .. u_{t+H} (the output layer has N_s + H N_u units);
-    only u_{t+1} is executed. The paper: 1; see the class docstring."""
+    execution ensembles them over steps (``temporal_ensemble_coeff``). The paper: 1; see the class docstring."""
     pb_dim: int = 4
     """N_p, dimension of the parametric bias (the paper does not give it)."""
     num_train_episodes: int | None = None
@@ -178,6 +187,10 @@ class RNNPBConfig(PreTrainedConfig):
     Set ``[]`` for datasets without such dimensions."""
     binary_action_threshold: float = 0.5
     """Threshold for ``binary_action_indices``, in the action's own units (the paper: 0.5)."""
+    temporal_ensemble_coeff: float | None = 0.01
+    """Execution runs the temporal ensemble of the last ``action_horizon`` steps' predictions of the
+    current action (ACT's ``ACTTemporalEnsembler``: weights exp(-coeff * i), i = 0 the oldest
+    prediction; 0.01 is ACT's default); None executes u_{t+1} of the current step, as in the paper."""
 
     def __post_init__(self) -> None:
         super().__post_init__()

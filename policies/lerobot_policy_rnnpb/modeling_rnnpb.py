@@ -14,6 +14,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
+from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 
@@ -148,7 +149,8 @@ def covariance_root(covariance: Tensor) -> Tensor:
 
 class RNNPBPolicy(PreTrainedPolicy):
     """The paper's RNNPB imitation policy, closed loop: each step encodes the camera image to s_t,
-    reads u_t from ``observation.state``, and advances the LSTM by one step to predict u_{t+1}."""
+    reads u_t from ``observation.state``, and advances the LSTM by one step to predict u_{t+1} .. u_{t+H};
+    the executed action is u_{t+1}, or the temporal ensemble of the steps' predictions of it."""
 
     config_class = RNNPBConfig
     name = "rnnpb"
@@ -205,6 +207,10 @@ class RNNPBPolicy(PreTrainedPolicy):
         # (dataset frames, N_s) latents of the frozen autoencoder by dataset index, NaN where not
         # computed yet: a frame's latent never changes in the second stage. Not saved.
         self._latent_cache: Tensor | None = None
+        self._temporal_ensembler = (
+            None if config.temporal_ensemble_coeff is None
+            else ACTTemporalEnsembler(config.temporal_ensemble_coeff, config.action_horizon)
+        )
         self.reset()
 
     def get_optim_params(self) -> list[nn.Parameter]:
@@ -230,8 +236,10 @@ class RNNPBPolicy(PreTrainedPolicy):
         return self.config.ema_decay > 0 and bool(self.averaged_updates > 0)
 
     def reset(self) -> None:
-        """Forget the LSTM state; call at every env reset (lerobot-eval does)."""
+        """Forget the LSTM state and the temporal ensemble; call at every env reset (lerobot-eval does)."""
         self._recurrent_state = None
+        if self._temporal_ensembler is not None:
+            self._temporal_ensembler.reset()
 
     @property
     def recurrent_state(self) -> RecurrentState | None:
@@ -256,8 +264,8 @@ class RNNPBPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
-        """One closed-loop step: (B, 1, N_u) normalized u_{t+1} from the camera image (B, 3, H, W) and
-        ``observation.state`` (B, N_x). Advances the carried LSTM state."""
+        """One closed-loop step: (B, action_horizon, N_u) normalized u_{t+1} .. u_{t+action_horizon} from the
+        camera image (B, 3, H, W) and ``observation.state`` (B, N_x). Advances the carried LSTM state."""
         images = batch[self.config.camera_key]
         state = batch[OBS_STATE]
         n = images.shape[0]
@@ -270,12 +278,16 @@ class RNNPBPolicy(PreTrainedPolicy):
         x = torch.cat([latent, state, pb], dim=-1)[:, None]
         rnn = self.rnn_average if self.uses_average else self.rnn
         prediction, self._recurrent_state = rnn(x, self._recurrent_state)
-        return prediction[:, :, self.config.latent_dim:self.config.latent_dim + self.action_dim]
+        return prediction[:, 0, self.config.latent_dim:].reshape(n, self.config.action_horizon, self.action_dim)
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
-        """(B, N_u) normalized action for the current observation; see ``predict_action_chunk``."""
-        return self.predict_action_chunk(batch)[:, 0]
+        """(B, N_u) normalized action for the current observation: u_{t+1} of ``predict_action_chunk``, or
+        its temporal ensemble (``temporal_ensemble_coeff``)."""
+        chunk = self.predict_action_chunk(batch)
+        if self._temporal_ensembler is None:
+            return chunk[:, 0]
+        return self._temporal_ensembler.update(chunk)
 
     @property
     def trains_autoencoder(self) -> bool:
