@@ -183,7 +183,8 @@ def cmd_push(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     report = evaluate_policy(args.policy_path, args.out, episodes_per_peg=args.episodes_per_peg, seed=args.seed,
-                             batch_size=args.batch_size, device=args.device, episode_length=args.episode_length)
+                             batch_size=args.batch_size, device=args.device, episode_length=args.episode_length,
+                             torch_threads=args.torch_threads)
     print(stage_table(report), end="")
     print(f"wrote {Path(args.out) / 'evaluation.json'} and {Path(args.out) / 'evaluation.md'}")
     return 0
@@ -241,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
     evaluate.add_argument("--batch-size", type=int, default=10, help="envs stepped together (lerobot-eval)")
     evaluate.add_argument("--device", default="cpu")
     evaluate.add_argument("--episode-length", type=int, help="env steps per episode (default: the env's 400)")
+    evaluate.add_argument("--torch-threads", type=int, default=1,
+                          help="OMP_NUM_THREADS of each lerobot-eval: results are reproducible for a fixed count")
     evaluate.set_defaults(func=cmd_evaluate)
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) <= 0:

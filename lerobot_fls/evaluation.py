@@ -4,11 +4,17 @@ One ``lerobot-eval`` run per source peg (``--env.source_peg=k``), each with the 
 peg gets the same number of episodes and the same ring jitter. The env's reward is the stage reached
 so far (``lerobot_fls.task``), so an episode's ``max_reward`` in ``eval_info.json`` is the highest
 stage it reached: 1 lifted (the paper's "take"), 2 handed over, 3 placed (success).
+
+The closed loop amplifies floating-point roundoff: the same checkpoint and seeds can give other
+episodes with another number of CPU threads in PyTorch (measured on one RNNPB checkpoint: placed in
+93 % of 30 episodes with one thread, 97 % with two). Each ``lerobot-eval`` therefore runs with a fixed
+``OMP_NUM_THREADS`` (``torch_threads``, default 1), so a result does not depend on the machine's cores.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from dataclasses import asdict, dataclass
@@ -46,9 +52,11 @@ class PegEvaluation:
 
 
 def run_lerobot_eval(policy_path: Path, source_peg: int, episodes: int, seed: int, output_dir: Path,
-                     batch_size: int, device: str, episode_length: int | None = None) -> PegEvaluation:
+                     batch_size: int, device: str, episode_length: int | None = None,
+                     torch_threads: int = 1) -> PegEvaluation:
     """One ``lerobot-eval`` of ``episodes`` episodes on ``source_peg``; its output lands in ``output_dir``.
-    ``episode_length``: env steps before truncation (None: the env config's default)."""
+    ``episode_length``: env steps before truncation (None: the env config's default); ``torch_threads``:
+    the run's ``OMP_NUM_THREADS``."""
     length = [] if episode_length is None else [f"--env.episode_length={episode_length}"]
     command = [
         sys.executable, "-m", "lerobot.scripts.lerobot_eval",
@@ -57,7 +65,8 @@ def run_lerobot_eval(policy_path: Path, source_peg: int, episodes: int, seed: in
         f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch_size}", "--eval.use_async_envs=false",
         f"--seed={seed}", f"--output_dir={output_dir}", *length,
     ]
-    completed = subprocess.run(command, capture_output=True, text=True)
+    environment = {**os.environ, "OMP_NUM_THREADS": str(torch_threads)}
+    completed = subprocess.run(command, capture_output=True, text=True, env=environment)
     if completed.returncode != 0:
         raise EvaluationError(f"lerobot-eval failed on source peg {source_peg} (rc {completed.returncode}):\n"
                               f"{completed.stderr[-3000:]}")
@@ -68,7 +77,8 @@ def run_lerobot_eval(policy_path: Path, source_peg: int, episodes: int, seed: in
 
 
 def evaluate_policy(policy_path: str | Path, output_dir: str | Path, episodes_per_peg: int = 10, seed: int = 1000,
-                    batch_size: int = 10, device: str = "cpu", episode_length: int | None = None) -> dict:
+                    batch_size: int = 10, device: str = "cpu", episode_length: int | None = None,
+                    torch_threads: int = 1) -> dict:
     """Evaluates the checkpoint at ``policy_path`` (a ``pretrained_model`` folder) on every source peg.
 
     Writes ``output_dir/evaluation.json`` (per peg and overall stage rates, per-episode stages) and
@@ -81,16 +91,20 @@ def evaluate_policy(policy_path: str | Path, output_dir: str | Path, episodes_pe
                               "checkpoints/<step>/pretrained_model folder")
     if episodes_per_peg <= 0:
         raise EvaluationError(f"episodes_per_peg must be positive, got {episodes_per_peg}")
+    if torch_threads <= 0:
+        raise EvaluationError(f"torch_threads must be positive, got {torch_threads}")
     output_dir.mkdir(parents=True, exist_ok=True)
     n_pegs = len(BoardLayout.simplified().source_pegs_m)
     pegs = [run_lerobot_eval(policy_path, peg, episodes_per_peg, seed, output_dir / f"source_peg_{peg}",
-                             min(batch_size, episodes_per_peg), device, episode_length) for peg in range(n_pegs)]
+                             min(batch_size, episodes_per_peg), device, episode_length, torch_threads)
+            for peg in range(n_pegs)]
     all_stages = [stage for peg in pegs for stage in peg.max_stages]
     report = {
         "policy_path": str(policy_path),
         "episodes_per_peg": episodes_per_peg,
         "seed": seed,
         "episode_length": episode_length,
+        "torch_threads": torch_threads,
         "stage_rates": {STAGE_NAMES[s]: stage_rate(all_stages, s) for s in REPORTED_STAGES},
         "stage_rates_per_source_peg": {
             str(p.source_peg): {STAGE_NAMES[s]: p.stage_rate(s) for s in REPORTED_STAGES} for p in pegs

@@ -28,3 +28,10 @@ def test_a_folder_without_a_checkpoint_is_refused_before_any_run(tmp_path):
     with pytest.raises(EvaluationError, match="is not a policy checkpoint"):
         evaluate_policy(tmp_path, tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_a_thread_count_below_one_is_refused(tmp_path):
+    (tmp_path / "config.json").write_text("{}")
+    with pytest.raises(EvaluationError, match="torch_threads must be positive"):
+        evaluate_policy(tmp_path, tmp_path / "out", torch_threads=0)
+    assert not (tmp_path / "out").exists()
