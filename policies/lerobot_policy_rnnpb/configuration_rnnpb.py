@@ -87,10 +87,11 @@ class RNNPBConfig(PreTrainedConfig):
       alone. Where a trained network fails, it stops above the ring with the jaws open: u_{t+1}
       equals its input u_t, while the same step's later heads still descend (z from 10.6 mm at
       head 1 to 4.4 mm at head 10), so the motion has a fixed point there. The ensemble mixes in
-      the older steps' later heads and moves on. The same five ``lerobot-train`` checkpoints (three
-      seeds of this code, two of an earlier one), u_{t+1} vs the ensemble, lifted the ring in
-      90 / 87 / 53 / 90 / 40 % vs 97 / 93 / 93 / 93 / 93 % of 30 episodes, placed it in
-      0 / 3 / 0 / 0 / 0 % vs 93 / 83 / 50 / 30 / 0 %.
+      the older steps' later heads and moves on. Five ``lerobot-train`` checkpoints (three seeds of
+      this code, two of an earlier one), each executed both ways, u_{t+1} vs the ensemble: lifted the
+      ring in 87 / 80 / 57 / 87 / 40 % vs 97 / 93 / 93 / 93 / 93 % of 30 episodes, placed it on its
+      target peg in 0 % each vs 93 / 83 / 50 / 30 / 0 % (``fls evaluate``, one thread). The other
+      measurements here executed u_{t+1}.
     - Training noise: Sigma is the covariance of the step-to-step differences of z = (s, u) (the
       normalized ``observation.state`` for u, the frozen autoencoder's latents for s), estimated from
       each second-stage batch's valid consecutive pairs and averaged over batches with an exponential
