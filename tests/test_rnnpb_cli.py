@@ -103,18 +103,6 @@ def test_eval_runs_the_checkpoint(train_dir, tmp_path):
     assert overall["n_episodes"] == 2 and 0.0 <= overall["pc_success"] <= 100.0
 
 
-def test_fls_evaluate_runs_lerobot_eval_on_every_source_peg(train_dir, tmp_path):
-    model = train_dir / "checkpoints" / "000004" / "pretrained_model"
-    result = run(str(BIN / "fls"), "evaluate", f"--policy-path={model}", f"--out={tmp_path}", "--episodes-per-peg=1",
-                 "--episode-length=10", "--torch-threads=2")
-    report = json.loads((tmp_path / "evaluation.json").read_text())
-    assert report["torch_threads"] == 2 and report["episode_length"] == 10
-    assert sorted(report["stage_rates_per_source_peg"]) == ["0", "1", "2"]
-    assert [len(peg["max_stages"]) for peg in report["episodes"]] == [1, 1, 1]
-    assert all((tmp_path / f"source_peg_{peg}" / "eval_info.json").is_file() for peg in range(3))
-    assert "| all | 3 |" in result.stdout
-
-
 def test_cli_loading_and_from_pretrained_give_identical_actions(train_dir):
     model = train_dir / "checkpoints" / "000004" / "pretrained_model"
     cfg = PreTrainedConfig.from_pretrained(model)
@@ -143,8 +131,9 @@ def test_latent_pca_draws_one_trajectory_per_source_peg(train_dir, tmp_path):
 def test_fls_evaluate_runs_lerobot_eval_on_every_source_peg(train_dir, tmp_path):
     model = train_dir / "checkpoints" / "000004" / "pretrained_model"
     run(str(BIN / "fls"), "evaluate", f"--policy-path={model}", f"--out={tmp_path}", "--episodes-per-peg=2",
-        "--batch-size=2", "--episode-length=10")
+        "--batch-size=2", "--episode-length=10", "--torch-threads=2")
     report = json.loads((tmp_path / "evaluation.json").read_text())
+    assert report["torch_threads"] == 2 and report["episode_length"] == 10
     assert [e["source_peg"] for e in report["episodes"]] == [0, 1, 2]
     assert all(len(e["max_stages"]) == 2 and set(e["max_stages"]) <= {0, 1, 2, 3} for e in report["episodes"])
     for peg in range(3):
