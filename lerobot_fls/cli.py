@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
+import signal
 import sys
+import tempfile
 from collections import defaultdict
 from pathlib import Path
 
@@ -15,12 +16,13 @@ from tqdm import tqdm
 from lerobot.datasets import LeRobotDatasetMetadata
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_fls.collect import MODES, collect, read_sidecar, run_exemplar
+from lerobot_fls.collect import MODES, collect, collection_started, read_sidecar, run_exemplar
 from lerobot_fls.constraints import ConstraintSet
 from lerobot_fls.dataset_card import LICENSE as CARD_LICENSE, TAGS as CARD_TAGS, build_card, card_kwargs
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
 from lerobot_fls.errors import FLSError
 from lerobot_fls.evaluation import evaluate_policy, stage_table
+from lerobot_fls.journal import journal_path
 from lerobot_fls.oracle import EpisodeResult, run_oracle_episode
 from lerobot_fls.plots import plot_z_trajectories
 from lerobot_fls.recording import VIDEO_BACKEND, load_u_trajectories
@@ -93,16 +95,24 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     print("== 2. exemplary demonstration -> phases -> constraints")
     constraints_path = out / "constraints.json"
-    cmd_exemplar(argparse.Namespace(out=constraints_path, seed=args.seed, source_peg=0))
+    with tempfile.TemporaryDirectory(dir=out) as scratch:
+        fresh = Path(scratch) / constraints_path.name
+        cmd_exemplar(argparse.Namespace(out=fresh, seed=args.seed, source_peg=0))
+        if constraints_path.exists() and constraints_path.read_bytes() != fresh.read_bytes():
+            raise FLSError(f"{constraints_path} differs from the constraints this demo makes (an earlier run with "
+                           "other settings, or an edited file): move it away or choose another --out")
+        for made in (fresh, fresh.with_suffix(".png")):
+            made.replace(out / made.name)
 
     print(f"== 3. constrained and normal collection (3 source pegs x {args.episodes_per_peg} trials each)")
     roots = {mode: out / "datasets" / mode for mode in MODES}
-    for mode, root in roots.items():
-        shutil.rmtree(root, ignore_errors=True)  # the demo owns its output folder: start each run afresh
-        cmd_collect(argparse.Namespace(mode=mode, constraints=constraints_path, root=root,
-                                       repo_id=f"local/fls_peg_transfer_{mode}",
-                                       episodes_per_peg=args.episodes_per_peg, seed=args.seed,
-                                       keep_failures=False, resume=False))
+    for mode, root in roots.items():  # a finished dataset of an earlier run is kept; an interrupted one resumed
+        status = cmd_collect(argparse.Namespace(mode=mode, constraints=constraints_path, root=root,
+                                                repo_id=f"local/fls_peg_transfer_{mode}",
+                                                episodes_per_peg=args.episodes_per_peg, seed=args.seed,
+                                                keep_failures=False, resume=collection_started(root)))
+        if status:
+            return status
 
     print("== 4. sigma_ave table and z_ref figure")
     stats_path = out / "sigma_ave.json"
@@ -138,16 +148,26 @@ def cmd_exemplar(args: argparse.Namespace) -> int:
 
 
 def cmd_collect(args: argparse.Namespace) -> int:
+    """Exit status 1 when a demonstration slot ended without a success after its attempts."""
     constraint_set = ConstraintSet.load(args.constraints)
-    report = collect(args.mode, constraint_set, args.root, args.repo_id, episodes_per_peg=args.episodes_per_peg,
-                     seed=args.seed, keep_failures=args.keep_failures, resume=args.resume)
+    try:
+        report = collect(args.mode, constraint_set, args.root, args.repo_id, episodes_per_peg=args.episodes_per_peg,
+                         seed=args.seed, keep_failures=args.keep_failures, resume=args.resume)
+    except OSError as error:  # disk full, read-only folder, ...: what is journaled stays
+        raise FLSError(f"{error}; every finished demonstration is kept in {journal_path(args.root)}: "
+                       "fix the cause and rerun the same command with --resume") from error
+    if report.already_complete:
+        print(f"{args.mode}: {args.root} already holds this collection ({report.kept} demonstrations); nothing to do")
+        return 0
     failures = sum(report.failures_per_peg.values())
     print(f"{args.mode}: kept {report.kept} demonstrations in {report.seconds:.1f} s; "
           f"{failures} failed attempts (per source peg {report.failures_per_peg})")
-    missing = sum(report.missing_per_peg.values())
-    if missing:
-        print(f"  {missing} demonstrations missing after the attempts allowed (per source peg {report.missing_per_peg})")
     print(f"wrote {args.root}")
+    missing = {peg: n for peg, n in report.missing_per_peg.items() if n}
+    if missing:
+        print(f"fls collect: error: source peg(s) {missing} (peg: count) have fewer demonstrations than the "
+              f"protocol's {args.episodes_per_peg}: every attempt allowed failed", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -285,7 +305,8 @@ def main(argv: list[str] | None = None) -> int:
     collect_cmd.add_argument("--episodes-per-peg", type=int, default=4)
     collect_cmd.add_argument("--seed", type=int, default=0)
     collect_cmd.add_argument("--keep-failures", action="store_true", help="also store failed demonstrations")
-    collect_cmd.add_argument("--resume", action="store_true", help="append to the dataset at --root")
+    collect_cmd.add_argument("--resume", action="store_true",
+                             help="continue the interrupted collection at --root (with the same arguments)")
     collect_cmd.set_defaults(func=cmd_collect)
     stats = sub.add_parser("stats", help="sigma_ave per arm (mm^2) of collected datasets")
     stats.add_argument("--root", action="append", required=True, help="dataset folder (repeatable)")
@@ -353,6 +374,9 @@ def main(argv: list[str] | None = None) -> int:
     except FLSError as error:  # bad input: say what is wrong, without a traceback
         print(f"fls {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as interrupt:  # Ctrl-C or kill: 128 + the signal number, as a shell reports it
+        print(f"fls {args.command}: {interrupt or 'interrupted'}", file=sys.stderr)
+        return 128 + getattr(interrupt, "signum", signal.SIGINT)
 
 
 if __name__ == "__main__":

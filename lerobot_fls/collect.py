@@ -9,11 +9,14 @@ Per frame, besides the image, ``observation.state`` (u_t) and ``action`` (u_{t+1
 tracker's phase index), ``z_bounds`` (the bounds of that phase, left min/max, right min/max, m) and
 ``feedback_force_z`` (the force on the devices while u_{t+1} was produced, N; zero in normal mode).
 The constraint set, the protocol and one record per episode go to ``meta/fls_collection.json``.
+Every finished attempt is journaled first (``lerobot_fls.journal``) and the dataset is built from the
+journal, so an interrupted collection resumes to exactly the uninterrupted one.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import time
 from collections.abc import Iterator
@@ -29,9 +32,10 @@ from lerobot_fls.constraints import ConstraintSet, extract_constraints, feedback
 from lerobot_fls.dataset_card import build_card
 from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.errors import FLSError
+from lerobot_fls.journal import CollectionJournal, journal_path
 from lerobot_fls.phases import PhaseTracker, TransitionCondition, segment
 from lerobot_fls.plots import plot_exemplar
-from lerobot_fls.recording import DemonstrationWriter, dataset_features
+from lerobot_fls.recording import IMAGE_KEY, DemonstrationWriter, dataset_features
 from lerobot_fls.task import task_string
 from lerobot_fls.surgeon import FEEDBACK_NAMES, SimulatedSurgeon, SimulatedSurgeonConfig
 
@@ -81,28 +85,32 @@ class CollectionReport:
     missing_per_peg: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
     episodes: list[dict] = field(default_factory=list)
+    already_complete: bool = False  # a resume found the collection finished and did nothing
 
 
 def _run_episode(env: PegTransferEnv, surgeon: SimulatedSurgeon, seed: int, source_peg: int,
-                 constraints: ConstraintSet | None, feedback: bool, writer: DemonstrationWriter | None
-                 ) -> Demonstration:
-    """Reset env and surgeon, run the surgeon to its end; add frames to ``writer`` when given."""
+                 constraints: ConstraintSet | None, feedback: bool, record: bool
+                 ) -> tuple[Demonstration, dict[str, np.ndarray] | None]:
+    """Reset env and surgeon, run the surgeon to its end; with ``record``, also the episode's frame
+    columns (the dataset's keys, one row per step)."""
     obs, _ = env.reset(seed=seed, options={"source_peg": source_peg})
     surgeon.reset(seed=seed)
     tracker = PhaseTracker(constraints.collection_condition, constraints.expected_triggers) if constraints else None
     u_trace = [obs["agent_pos"].copy()]
     phase = tracker.update(u_trace[0]) if tracker else 0
     info = {"is_success": False}
+    columns: dict[str, list] = {key: [] for key in (IMAGE_KEY, "observation.state", "action", *EXTRA_FEATURES)}
     for _ in range(MAX_EPISODE_STEPS):
         force = surgeon.force_z_n.astype(np.float32)
         action = surgeon.action_array()
-        if writer is not None:
+        if record:
             bounds = constraints.bounds_for(phase) if constraints else np.full((2, 2), np.nan)
-            writer.add_step(obs, action, task_string(source_peg), {
-                "phase": np.array([phase], dtype=np.int64),
-                "z_bounds": np.asarray(bounds, dtype=np.float32).reshape(4),
-                "feedback_force_z": force,
-            })
+            columns[IMAGE_KEY].append(obs["pixels"]["endoscope"])
+            columns["observation.state"].append(np.asarray(obs["agent_pos"], dtype=np.float32))
+            columns["action"].append(np.asarray(action, dtype=np.float32))
+            columns["phase"].append(np.array([phase], dtype=np.int64))
+            columns["z_bounds"].append(np.asarray(bounds, dtype=np.float32).reshape(4))
+            columns["feedback_force_z"].append(force)
         obs, _, _, _, info = env.step(action)
         u_trace.append(obs["agent_pos"].copy())
         if tracker is not None:
@@ -114,8 +122,9 @@ def _run_episode(env: PegTransferEnv, surgeon: SimulatedSurgeon, seed: int, sour
             surgeon.send_feedback(dict(zip(FEEDBACK_NAMES, push.tolist(), strict=True)))
         if surgeon.done:
             break
-    return Demonstration(np.array(u_trace), bool(info["is_success"]) and not surgeon.failed,
+    demo = Demonstration(np.array(u_trace), bool(info["is_success"]) and not surgeon.failed,
                          dict(surgeon.grasp_attempts), tracker.unexpected_events if tracker else 0)
+    return demo, {key: np.stack(rows) for key, rows in columns.items()} if record else None
 
 
 def run_exemplar(out: str | Path, seed: int = 0, source_peg: int = 0, k_p_n_per_m: float = K_P_N_PER_M,
@@ -130,7 +139,7 @@ def run_exemplar(out: str | Path, seed: int = 0, source_peg: int = 0, k_p_n_per_
     env = PegTransferEnv()
     surgeon = SimulatedSurgeon(SimulatedSurgeonConfig.exemplar(seed), env)
     try:
-        demo = _run_episode(env, surgeon, seed, source_peg, None, False, None)
+        demo, _ = _run_episode(env, surgeon, seed, source_peg, None, False, record=False)
     finally:
         env.close()
     if not demo.success:
@@ -153,11 +162,19 @@ def run_exemplar(out: str | Path, seed: int = 0, source_peg: int = 0, k_p_n_per_
     return constraint_set, demo.u
 
 
+class CollectionInterrupted(KeyboardInterrupt):
+    """A collection stopped by SIGINT or SIGTERM; the message says what was kept and how to resume."""
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.signum = signum
+
+
 @contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """Turn ``kill`` (SIGTERM) into KeyboardInterrupt, so an interrupted collection still finalizes."""
+def _signals_as_interrupt() -> Iterator[None]:
+    """Turn SIGTERM (``kill``) like SIGINT into KeyboardInterrupt carrying the signal number."""
     def interrupt(signum, frame):
-        raise KeyboardInterrupt(f"signal {signum}")
+        raise CollectionInterrupted(f"signal {signum}", signum)
 
     previous = signal.signal(signal.SIGTERM, interrupt)
     try:
@@ -178,8 +195,8 @@ def read_sidecar(root: Path) -> dict:
     return sidecar
 
 
-def _check_resumable(root: Path, mode: str, constraints: ConstraintSet, features: dict) -> dict:
-    """The existing sidecar, after checking the dataset at ``root`` has our schema, mode and constraints."""
+def _check_schema(root: Path, features: dict) -> None:
+    """Refuse a dataset at ``root`` whose features differ from ``features``."""
     info_path = root / "meta" / "info.json"
     try:
         existing = json.loads(info_path.read_text())["features"]
@@ -190,24 +207,77 @@ def _check_resumable(root: Path, mode: str, constraints: ConstraintSet, features
                 or existing[key]["dtype"] != spec["dtype"]:
             raise CollectionError(f"cannot resume {root}: it is a dataset of another schema "
                                   f"(feature {key!r} is {existing.get(key)}, expected {spec})")
-    sidecar = read_sidecar(root)
-    if sidecar["mode"] != mode:
-        raise CollectionError(f"cannot resume {root}: it holds {sidecar['mode']} demonstrations, not {mode}")
-    if sidecar["constraints"] != constraints.to_json_dict():
-        raise CollectionError(f"cannot resume {root}: it was collected with other constraints")
-    return sidecar
 
 
-def _write_sidecar(root: Path, sidecar: dict) -> None:
-    path = root / SIDECAR
-    partial = path.with_name(path.name + ".partial")
-    partial.write_text(json.dumps(sidecar, indent=2))
-    partial.replace(path)
+def _differences(recorded: dict, given: dict, prefix: str = "") -> list[str]:
+    """``key: recorded -> given`` for every (nested) entry where the two dicts differ."""
+    changes = []
+    for key in sorted(set(recorded) | set(given)):
+        old, new = recorded.get(key), given.get(key)
+        if isinstance(old, dict) and isinstance(new, dict):
+            changes += _differences(old, new, f"{prefix}{key}.")
+        elif old != new:
+            changes.append(f"{prefix}{key}: {old!r} -> {new!r}")
+    return changes
 
 
-def _write_card(root: Path, repo_id: str, sidecar: dict) -> None:
-    meta = LeRobotDatasetMetadata(repo_id, root=root)
-    (root / "README.md").write_text(build_card(meta, repo_id, sidecar).content)
+def _check_same_collection(where: Path, recorded: dict, given: dict) -> None:
+    """Refuse to resume a collection recorded (mode, constraints, protocol) with other arguments."""
+    if recorded["mode"] != given["mode"]:
+        raise CollectionError(f"cannot resume {where}: it holds {recorded['mode']} demonstrations, not {given['mode']}")
+    if recorded["constraints"] != given["constraints"]:
+        raise CollectionError(f"cannot resume {where}: it was collected with other constraints")
+    changes = _differences(recorded["protocol"], given["protocol"])
+    if changes:
+        raise CollectionError(f"cannot resume {where}: it was started with other arguments ({'; '.join(changes)}); "
+                              "resume with the original ones, or collect into a new root")
+
+
+def _sidecar(header: dict, records: list[dict], complete: bool, n_pegs: int) -> dict:
+    """The dataset's collection sidecar: the journal's header, one entry per kept attempt, and per source
+    peg the failed attempts and the demonstrations the protocol still lacks."""
+    kept = [r for r in records if r["kept"]]
+    pegs = [str(p) for p in range(n_pegs)]
+    wanted = header["protocol"]["episodes_per_peg"]
+    episodes = [{"episode_index": i, "source_peg": r["source_peg"], "seed": r["seed"], "success": r["success"],
+                 "frames": r["frames"], "grasp_attempts": r["grasp_attempts"],
+                 "unexpected_jaw_events": r["unexpected_jaw_events"]} for i, r in enumerate(kept)]
+
+    def count(peg: str, success: bool) -> int:
+        return sum(1 for r in records if str(r["source_peg"]) == peg and r["success"] == success)
+
+    return {"format": SIDECAR_FORMAT, "version": SIDECAR_VERSION, "mode": header["mode"],
+            "constraints": header["constraints"], "protocol": header["protocol"], "episodes": episodes,
+            "attempts": len(records), "complete": complete,
+            "failures_per_peg": {p: count(p, success=False) for p in pegs},
+            "missing_per_peg": {p: wanted - count(p, success=True) for p in pegs}}
+
+
+def _build_dataset(root: Path, repo_id: str, journal: CollectionJournal, records: list[dict], features: dict,
+                   sidecar: dict) -> None:
+    """(Re)build the LeRobotDataset at ``root`` from the journal's kept attempts, then swap it in whole."""
+    staging, replaced = root.with_name(root.name + ".building"), root.with_name(root.name + ".replaced")
+    for leftover in (staging, replaced):
+        shutil.rmtree(leftover, ignore_errors=True)
+    writer = DemonstrationWriter(staging, repo_id, features)
+    try:
+        for record in records:
+            if record["kept"]:
+                writer.add_episode(journal.frames(record["attempt"]), task_string(record["source_peg"]))
+    finally:
+        writer.finalize()
+    (staging / SIDECAR).write_text(json.dumps(sidecar, indent=2))
+    (staging / "README.md").write_text(build_card(LeRobotDatasetMetadata(repo_id, root=staging), repo_id,
+                                                  sidecar).content)
+    if root.exists():
+        root.rename(replaced)
+    staging.rename(root)
+    shutil.rmtree(replaced, ignore_errors=True)
+
+
+def collection_started(root: str | Path) -> bool:
+    """Whether ``root`` holds a collected dataset or the journal of a collection into it."""
+    return Path(root).exists() or CollectionJournal(journal_path(root)).exists()
 
 
 def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: str, episodes_per_peg: int = 4,
@@ -217,14 +287,18 @@ def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: st
 
     ``depth_bias_std_m``: the simulated surgeon's depth misjudgement (None: its default, 2 mm).
 
-    Attempt a of the collection uses env and surgeon seed ``seed * 10_000 + a``, so a resumed run
-    continues exactly where an uninterrupted one would be. Each demonstration slot is tried up to
-    ``max_attempts`` times; failures are counted (and kept when ``keep_failures``).
+    Attempt a of the collection uses env and surgeon seed ``seed * 10_000 + a``; each demonstration slot
+    is tried up to ``max_attempts`` times; failures are counted (and kept when ``keep_failures``). Every
+    finished attempt goes to the journal (``lerobot_fls.journal``) at once, and the dataset is built from
+    it at the end, or when the run is interrupted. ``resume`` continues a collection with the same
+    arguments from its journal, so the result holds exactly the demonstrations of an uninterrupted run.
     """
     if mode not in MODES:
         raise CollectionError(f"unknown mode {mode!r}; valid modes are {MODES}")
     if episodes_per_peg < 1:
         raise CollectionError(f"episodes_per_peg must be >= 1, got {episodes_per_peg}")
+    if seed < 0:
+        raise CollectionError(f"seed must be >= 0, got {seed}")
     root = Path(root)
     features = dataset_features((128, 96), EXTRA_FEATURES)
     operator = SimulatedSurgeonConfig(seed=seed)
@@ -232,57 +306,83 @@ def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: st
         if depth_bias_std_m < 0:
             raise CollectionError(f"depth_bias_std_m must be >= 0, got {depth_bias_std_m}")
         operator = replace(operator, depth_bias_std_m=depth_bias_std_m)
-    protocol = {"episodes_per_peg": episodes_per_peg, "seed": seed, "keep_failures": keep_failures,
-                "max_attempts": max_attempts, "operator": asdict(operator) | {"calibration_dir": None}}
-    if resume:
-        sidecar = _check_resumable(root, mode, constraints, features)
-    elif root.exists():
-        raise CollectionError(f"{root} already exists: choose a new --root, or pass --resume to append to it")
+    header = json.loads(json.dumps({  # as it reads back from the journal
+        "mode": mode, "constraints": constraints.to_json_dict(),
+        "protocol": {"episodes_per_peg": episodes_per_peg, "seed": seed, "keep_failures": keep_failures,
+                     "max_attempts": max_attempts, "operator": asdict(operator) | {"calibration_dir": None}}}))
+    journal = CollectionJournal(journal_path(root))
+    if not resume:
+        if collection_started(root):
+            raise CollectionError(f"{root} already exists: choose a new --root, or pass --resume to continue it")
+        journal.create(header)
+    elif journal.exists():
+        _check_same_collection(journal.path, journal.header(), header)
+    elif root.exists():  # a finished collection: nothing left to do
+        _check_schema(root, features)
+        sidecar = read_sidecar(root)
+        _check_same_collection(root, sidecar, header)
+        if not sidecar.get("complete"):
+            raise CollectionError(f"cannot resume {root}: it holds an interrupted collection without its journal "
+                                  f"({journal.path}); collect it again into a new root")
+        return _report(root, sidecar, 0.0, already_complete=True)
     else:
-        sidecar = {"format": SIDECAR_FORMAT, "version": SIDECAR_VERSION, "mode": mode,
-                   "constraints": constraints.to_json_dict(), "protocol": protocol, "episodes": [],
-                   "attempts": 0}
+        raise CollectionError(f"nothing to resume at {root}: neither a dataset nor a journal ({journal.path})")
+    with journal.lock(), _signals_as_interrupt():
+        return _collect_from_journal(journal, root, repo_id, header, constraints, operator, features, progress)
+
+
+def _collect_from_journal(journal: CollectionJournal, root: Path, repo_id: str, header: dict,
+                          constraints: ConstraintSet, operator: SimulatedSurgeonConfig, features: dict,
+                          progress: bool) -> CollectionReport:
+    """Run the protocol's attempts that the journal lacks, then build the dataset from it."""
+    mode, protocol = header["mode"], header["protocol"]
+    records = journal.records()
     env = PegTransferEnv()
     surgeon = SimulatedSurgeon(operator, env)
     surgeon.connect()
-    writer = DemonstrationWriter(root, repo_id, features, resume=resume)
     n_pegs = len(env.layout.source_pegs_m)
-    report = CollectionReport(mode, str(root), 0, {str(p): 0 for p in range(n_pegs)}, {str(p): 0 for p in range(n_pegs)})
-    done = {p: sum(1 for e in sidecar["episodes"] if e["source_peg"] == p and e["success"]) for p in range(n_pegs)}
+    slots = [p for p in range(n_pegs) for _ in range(protocol["episodes_per_peg"])]
     start = time.perf_counter()
-    slots = [p for p in range(n_pegs) for _ in range(episodes_per_peg - done[p])]
+    attempt = 0
     bar = tqdm(total=len(slots), desc=f"{mode} demonstrations", unit="demo", disable=not progress)
     try:
-        with _sigterm_as_interrupt():
-            for peg in slots:
-                for _ in range(max_attempts):
-                    attempt = sidecar["attempts"]
-                    episode_seed = seed * 10_000 + attempt
-                    demo = _run_episode(env, surgeon, episode_seed, peg, constraints, mode == "constrained", writer)
-                    sidecar["attempts"] = attempt + 1
-                    if demo.success or keep_failures:
-                        writer.save_episode()
-                        sidecar["episodes"].append({
-                            "episode_index": len(sidecar["episodes"]), "source_peg": peg, "seed": episode_seed,
-                            "success": demo.success, "frames": int(len(demo.u) - 1),
-                            "grasp_attempts": demo.grasp_attempts,
-                            "unexpected_jaw_events": demo.unexpected_jaw_events})
-                        _write_sidecar(root, sidecar)
-                    else:
-                        writer.discard_episode()
-                    if demo.success:
-                        report.kept += 1
-                        break
-                    report.failures_per_peg[str(peg)] += 1
-                else:
-                    report.missing_per_peg[str(peg)] += 1
-                bar.update()
+        for peg in slots:
+            for _ in range(protocol["max_attempts"]):
+                if attempt == len(records):
+                    episode_seed = protocol["seed"] * 10_000 + attempt
+                    demo, frames = _run_episode(env, surgeon, episode_seed, peg, constraints,
+                                                mode == "constrained", record=True)
+                    kept = demo.success or protocol["keep_failures"]
+                    record = {"attempt": attempt, "source_peg": peg, "seed": episode_seed, "success": demo.success,
+                              "kept": kept, "frames": int(len(demo.u) - 1), "grasp_attempts": demo.grasp_attempts,
+                              "unexpected_jaw_events": demo.unexpected_jaw_events}
+                    journal.append(record, frames if kept else None)
+                    records.append(record)
+                attempt += 1
+                if records[attempt - 1]["success"]:
+                    break
+            bar.update()
+    except KeyboardInterrupt as interrupt:
+        bar.close()
+        if any(r["kept"] for r in records):
+            _build_dataset(root, repo_id, journal, records, features,
+                           _sidecar(header, records, complete=False, n_pegs=n_pegs))
+        kept = sum(r["kept"] for r in records)
+        raise CollectionInterrupted(
+            f"interrupted: {kept} demonstrations kept ({root}; journal {journal.path}); "
+            "rerun the same command with --resume to continue", getattr(interrupt, "signum", signal.SIGINT)
+        ) from interrupt
     finally:
         bar.close()
-        writer.finalize()
-        _write_sidecar(root, sidecar)
-        _write_card(root, repo_id, sidecar)
         env.close()
-    report.seconds = time.perf_counter() - start
-    report.episodes = sidecar["episodes"]
-    return report
+    sidecar = _sidecar(header, records, complete=True, n_pegs=n_pegs)
+    if sidecar["episodes"]:
+        _build_dataset(root, repo_id, journal, records, features, sidecar)
+    journal.remove()
+    return _report(root, sidecar, time.perf_counter() - start)
+
+
+def _report(root: Path, sidecar: dict, seconds: float, already_complete: bool = False) -> CollectionReport:
+    return CollectionReport(sidecar["mode"], str(root), sum(e["success"] for e in sidecar["episodes"]),
+                            sidecar["failures_per_peg"], sidecar["missing_per_peg"], seconds, sidecar["episodes"],
+                            already_complete)

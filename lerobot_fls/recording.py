@@ -66,6 +66,12 @@ class DemonstrationWriter:
         frame.update(extra or {})
         self.dataset.add_frame(frame)
 
+    def add_episode(self, columns: dict[str, np.ndarray], task: str) -> None:
+        """Add and save one episode given as frame columns (feature key -> array, one row per frame)."""
+        for t in range(len(columns[IMAGE_KEY])):
+            self.dataset.add_frame({key: column[t] for key, column in columns.items()} | {"task": task})
+        self.save_episode()
+
     def save_episode(self) -> None:
         """Encode and write the episode; FFmpeg's encoder statistics on stderr are silenced."""
         with quiet_fd(2):

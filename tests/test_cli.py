@@ -5,6 +5,7 @@ import json
 import av
 
 from lerobot_fls.cli import main
+from lerobot_fls.experiment.datasets import dataset_hash
 
 
 def test_fls_oracle_prints_success_per_source_peg(tmp_path, capsys):
@@ -31,3 +32,16 @@ def test_fls_demo_runs_the_pipeline(tmp_path):
         assert len(frames) > 50
         assert (frames[0].width, frames[0].height) == size
     assert json.loads((tmp_path / "oracle_summary.json").read_text())["episodes"] == 1
+
+    # A second run keeps what the first collected, and a user's file beside it; an edited constraints file
+    # is refused rather than overwritten.
+    note = tmp_path / "datasets" / "constrained" / "notes.txt"
+    note.write_text("mine")
+    hashes = {mode: dataset_hash(tmp_path / "datasets" / mode) for mode in ("constrained", "normal")}
+    assert main(["demo", "--out", str(tmp_path), "--episodes", "1", "--episodes-per-peg", "1"]) == 0
+    assert note.read_text() == "mine"
+    assert {mode: dataset_hash(tmp_path / "datasets" / mode) for mode in hashes} == hashes
+    edited = (tmp_path / "constraints.json").read_text().replace('"k_p_n_per_m": 300.0', '"k_p_n_per_m": 250.0')
+    (tmp_path / "constraints.json").write_text(edited)
+    assert main(["demo", "--out", str(tmp_path), "--episodes", "1", "--episodes-per-peg", "1"]) == 2
+    assert (tmp_path / "constraints.json").read_text() == edited

@@ -1,11 +1,10 @@
 """Constrained data collection end to end: exemplar -> constraints -> datasets, resume, bad input."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
-import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -18,17 +17,10 @@ from lerobot_fls.collect import (
     SIDECAR,
     CollectionError,
     collect,
-    run_exemplar,
 )
 from lerobot_fls.constraints import ConstraintsError, ConstraintSet
+from lerobot_fls.journal import journal_path
 from lerobot_fls.recording import IMAGE_KEY, VIDEO_BACKEND, load_u_trajectories
-
-
-@pytest.fixture(scope="module")
-def exemplar(tmp_path_factory):
-    path = tmp_path_factory.mktemp("exemplar") / "constraints.json"
-    constraint_set, u = run_exemplar(path, seed=0)
-    return path, constraint_set, u
 
 
 def test_exemplar_splits_into_the_documented_phases(exemplar):
@@ -137,20 +129,24 @@ def test_normal_collection_applies_no_force_and_is_deterministic(tmp_path, exemp
     torch.testing.assert_close(images_a, images_b)
 
 
-def test_resume_appends_and_a_finished_root_is_not_overwritten(tmp_path, exemplar):
+def test_a_finished_root_is_kept_and_a_resume_with_other_arguments_is_refused(tmp_path, exemplar):
     _, constraints, _ = exemplar
-    _collect(tmp_path, constraints, "normal", "resumed", episodes_per_peg=1, seed=7)
+    _collect(tmp_path, constraints, "normal", "done", episodes_per_peg=1, seed=7)
+    root = tmp_path / "done"
+    assert json.loads((root / SIDECAR).read_text())["complete"] is True
+    assert not journal_path(root).exists()  # removed once the collection is done
+    before = {p: p.stat().st_mtime_ns for p in root.rglob("*")}
     with pytest.raises(CollectionError, match="already exists"):
-        _collect(tmp_path, constraints, "normal", "resumed", episodes_per_peg=2, seed=7)
+        _collect(tmp_path, constraints, "normal", "done", episodes_per_peg=1, seed=7)
     with pytest.raises(CollectionError, match="normal demonstrations, not constrained"):
-        _collect(tmp_path, constraints, "constrained", "resumed", episodes_per_peg=2, seed=7, resume=True)
-    report = _collect(tmp_path, constraints, "normal", "resumed", episodes_per_peg=2, seed=7, resume=True)
-    assert report.kept == 3
-    dataset = LeRobotDataset("local/resumed", root=tmp_path / "resumed", video_backend=VIDEO_BACKEND)
-    assert dataset.num_episodes == 6
-    assert sorted(dataset.hf_dataset.unique("episode_index")) == list(range(6))  # no index gaps
-    sidecar = json.loads((tmp_path / "resumed" / SIDECAR).read_text())
-    assert [e["episode_index"] for e in sidecar["episodes"]] == list(range(6))
+        _collect(tmp_path, constraints, "constrained", "done", episodes_per_peg=1, seed=7, resume=True)
+    with pytest.raises(CollectionError, match=r"episodes_per_peg: 1 -> 2; .*; seed: 7 -> 8\)"):
+        _collect(tmp_path, constraints, "normal", "done", episodes_per_peg=2, seed=8, resume=True)
+    report = _collect(tmp_path, constraints, "normal", "done", episodes_per_peg=1, seed=7, resume=True)
+    assert report.already_complete and report.kept == 3
+    assert {p: p.stat().st_mtime_ns for p in root.rglob("*")} == before  # nothing written
+    with pytest.raises(CollectionError, match="nothing to resume"):
+        _collect(tmp_path, constraints, "normal", "absent", resume=True)
 
 
 def test_resume_refuses_a_dataset_of_another_schema(tmp_path, exemplar):
@@ -179,32 +175,28 @@ def test_malformed_constraints_file_is_a_clear_error_and_writes_nothing(tmp_path
         ConstraintSet.load(bad)
 
 
-def test_interrupted_collection_keeps_every_finished_episode(tmp_path, exemplar):
+def test_sigterm_keeps_every_finished_episode_and_says_how_to_resume(tmp_path, exemplar):
     path, _, _ = exemplar
     root = tmp_path / "interrupted"
-    script = textwrap.dedent(f"""
-        from lerobot_fls.collect import collect
-        from lerobot_fls.constraints import ConstraintSet
-        collect("normal", ConstraintSet.load({str(path)!r}), {str(root)!r}, "local/interrupted",
-                episodes_per_peg=4, seed=1, progress=False)
-    """)
-    process = subprocess.Popen([sys.executable, "-c", script], env=os.environ | {"MUJOCO_GL": "egl"})
-    sidecar = root / SIDECAR
+    process = subprocess.Popen([sys.executable, "-m", "lerobot_fls.cli", "collect", "--mode", "normal",
+                                "--constraints", str(path), "--root", str(root), "--repo-id", "local/interrupted",
+                                "--seed", "1"], stderr=subprocess.PIPE, text=True)
     try:
-        for _ in range(600):  # wait until two episodes are saved, then kill it mid-episode
-            if sidecar.exists() and len(json.loads(sidecar.read_text() or "{}").get("episodes", [])) >= 2:
+        records = journal_path(root) / "attempts"
+        for _ in range(600):  # wait until two attempts are journaled, then stop it mid-episode
+            if len(list(records.glob("*.json"))) >= 2:
                 break
-            try:
-                process.wait(timeout=0.5)
+            if process.poll() is not None:
                 pytest.fail("the collection ended before it could be interrupted")
-            except subprocess.TimeoutExpired:
-                pass
+            time.sleep(0.2)
         process.send_signal(signal.SIGTERM)
-        process.wait(timeout=120)
+        _, stderr = process.communicate(timeout=120)
     finally:
         process.kill()
-    kept = json.loads(sidecar.read_text())["episodes"]
-    assert 2 <= len(kept) < 12
+    assert process.returncode == 128 + signal.SIGTERM
+    assert "--resume" in stderr and "Traceback" not in stderr
+    kept = json.loads((root / SIDECAR).read_text())["episodes"]
+    assert 1 <= len(kept) < 12
     dataset = LeRobotDataset("local/interrupted", root=root, video_backend=VIDEO_BACKEND)
     assert dataset.num_episodes == len(kept)
     dataset[dataset.num_frames - 1]  # the last frame decodes

@@ -8,10 +8,9 @@ trained on different data are never mixed in one table.
 from __future__ import annotations
 
 import hashlib
-import shutil
 from pathlib import Path
 
-from lerobot_fls.collect import MODES, collect, run_exemplar
+from lerobot_fls.collect import MODES, collect, collection_started, run_exemplar
 from lerobot_fls.constraints import ConstraintSet
 from lerobot_fls.experiment.spec import Collection, ExperimentSpec
 
@@ -45,8 +44,8 @@ def dataset_hash(root: str | Path) -> str:
 
 def ensure_collection(spec: ExperimentSpec, collection: Collection) -> dict[str, Path]:
     """Make the collection's exemplar and datasets if a previous run has not finished them; returns the
-    dataset root per mode. A dataset folder without its completion mark is an interrupted collection
-    and is made again from scratch (collection is deterministic)."""
+    dataset root per mode. A dataset without its completion mark is an interrupted collection, resumed
+    from its journal."""
     folder = collection_dir(spec, collection)
     folder.mkdir(parents=True, exist_ok=True)
     constraints_path = folder / "constraints.json"
@@ -58,9 +57,9 @@ def ensure_collection(spec: ExperimentSpec, collection: Collection) -> dict[str,
         root = dataset_root(spec, collection, mode)
         done = root.with_name(root.name + ".complete")
         if not done.is_file():
-            shutil.rmtree(root, ignore_errors=True)
             collect(mode, constraints, root, repo_id(collection, mode), episodes_per_peg=collection.episodes_per_peg,
-                    seed=collection.seed, depth_bias_std_m=collection.depth_bias_std_m)
+                    seed=collection.seed, depth_bias_std_m=collection.depth_bias_std_m,
+                    resume=collection_started(root))
             done.write_text(dataset_hash(root) + "\n")
         roots[mode] = root
     return roots

@@ -10,12 +10,11 @@ collection of the spec's protocol, and their sigma_ave per arm. No training. Row
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
 
-from lerobot_fls.collect import MODES, collect, run_exemplar
+from lerobot_fls.collect import MODES, collect, collection_started, run_exemplar
 from lerobot_fls.constraints import ConstraintSet
 from lerobot_fls.experiment.spec import ExperimentSpec, SpecError
 from lerobot_fls.recording import load_u_trajectories
@@ -49,9 +48,9 @@ def run_sweep(spec: ExperimentSpec) -> Path:
             row = {"depth_bias_std_m": depth, "seed": seed, "episodes_per_peg": sweep.episodes_per_peg}
             for mode in MODES:
                 root = work / f"seed{seed}" / f"depth{depth * 1e3:g}mm" / mode
-                shutil.rmtree(root, ignore_errors=True)  # an interrupted collection is made again
                 report = collect(mode, constraints, root, f"local/fls_depth_sweep_{mode}",
-                                 episodes_per_peg=sweep.episodes_per_peg, seed=seed, depth_bias_std_m=depth)
+                                 episodes_per_peg=sweep.episodes_per_peg, seed=seed, depth_bias_std_m=depth,
+                                 resume=collection_started(root))  # an interrupted collection continues
                 sigma = trajectories_sigma_ave_mm2(load_u_trajectories(root))
                 row[mode] = {"sigma_ave_mm2": dict(zip(ARM_NAMES, map(float, sigma), strict=True)),
                              "kept": report.kept, "failed_attempts": sum(report.failures_per_peg.values())}
