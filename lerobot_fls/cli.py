@@ -13,10 +13,15 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lerobot.datasets import LeRobotDatasetMetadata
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-from lerobot_fls.collect import MODES, collect, collection_started, read_sidecar, run_exemplar
+from lerobot_fls.collect import (
+    MODES,
+    SIDECAR,
+    CollectionError,
+    collect,
+    collection_started,
+    read_sidecar,
+    run_exemplar,
+)
 from lerobot_fls.constraints import ConstraintSet
 from lerobot_fls.dataset_card import LICENSE as CARD_LICENSE, TAGS as CARD_TAGS, build_card, card_kwargs
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
@@ -25,7 +30,7 @@ from lerobot_fls.evaluation import evaluate_policy, stage_table
 from lerobot_fls.journal import journal_path
 from lerobot_fls.oracle import EpisodeResult, run_oracle_episode
 from lerobot_fls.plots import plot_z_trajectories
-from lerobot_fls.recording import VIDEO_BACKEND, load_u_trajectories
+from lerobot_fls.recording import load_u_trajectories, open_dataset
 from lerobot_fls.shield import SHIELD_MODES
 from lerobot_fls.video import write_mp4
 from lerobot_fls.zstats import trajectories_sigma_ave_mm2
@@ -171,11 +176,30 @@ def cmd_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _demonstrations(root: str | Path) -> list[np.ndarray]:
+    """u (T + 1, 8) of every successful demonstration at ``root``; says what it leaves out or cannot know."""
+    trajectories = load_u_trajectories(root)
+    try:
+        episodes = read_sidecar(Path(root))["episodes"]
+    except CollectionError:
+        print(f"note: {root} has no {SIDECAR} (not made by fls collect, or dropped by a LeRobot dataset edit): "
+              "every episode is counted, successful or not", file=sys.stderr)
+        return trajectories
+    if len(episodes) != len(trajectories):
+        raise CollectionError(f"{root}: {SIDECAR} describes {len(episodes)} episodes, the dataset holds "
+                              f"{len(trajectories)} (edited after collection?)")
+    failed = [e["episode_index"] for e in episodes if not e["success"]]
+    if failed:
+        print(f"note: {root}: failed episodes {failed} left out", file=sys.stderr)
+    return [u for u, e in zip(trajectories, episodes, strict=True) if e["success"]]
+
+
 def cmd_stats(args: argparse.Namespace) -> int:
+    """sigma_ave over the successful demonstrations of each dataset."""
     rows = {}
     print(f"{'dataset':40s} {'K':>3s} {'sigma_ave left':>15s} {'sigma_ave right':>16s}   (mm^2)")
     for root in args.root:
-        trials = load_u_trajectories(root)
+        trials = _demonstrations(root)
         sigma = trajectories_sigma_ave_mm2(trials)
         rows[root] = {"episodes": len(trials), "sigma_ave_mm2": {"left": sigma[0], "right": sigma[1]}}
         print(f"{root:40s} {rows[root]['episodes']:3d} {sigma[0]:15.2f} {sigma[1]:16.2f}")
@@ -185,7 +209,7 @@ def cmd_stats(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    trials = {"Constrained": load_u_trajectories(args.constrained), "Normal": load_u_trajectories(args.normal)}
+    trials = {"Constrained": _demonstrations(args.constrained), "Normal": _demonstrations(args.normal)}
     print(f"wrote {plot_z_trajectories(trials, args.out)}")
     return 0
 
@@ -194,8 +218,9 @@ def cmd_push(args: argparse.Namespace) -> int:
     """Upload the folder with LeRobot's ``push_to_hub``, which then sends the card; the dry run lists the
     same files and prints the same card, built by the same code."""
     root = Path(args.root)
+    dataset = open_dataset(root, args.repo_id)  # the same checks for the dry run as for the real push
     sidecar = read_sidecar(root)
-    meta = LeRobotDatasetMetadata(args.repo_id, root=root)
+    meta = dataset.meta
     card = build_card(meta, args.repo_id, sidecar)
     files = sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()
                    and not p.relative_to(root).as_posix().startswith(PUSH_IGNORED_PREFIXES))
@@ -207,7 +232,6 @@ def cmd_push(args: argparse.Namespace) -> int:
         print(card.content)
         return 0
     (root / "README.md").write_text(card.content)  # the folder's card is the one the hub keeps
-    dataset = LeRobotDataset(args.repo_id, root=root, video_backend=VIDEO_BACKEND)
     dataset.push_to_hub(private=args.private, tags=CARD_TAGS, license=CARD_LICENSE,
                         **card_kwargs(meta, args.repo_id, sidecar))
     print(f"pushed {len(files)} files and the dataset card to {args.repo_id}")

@@ -30,9 +30,11 @@ from tqdm import tqdm
 
 from lerobot_fls.constraints import ConstraintSet, extract_constraints, feedback_force
 from lerobot_fls.dataset_card import build_card
-from lerobot_fls.env import PegTransferEnv
+from lerobot_fls.env import TIP_HIGH_M, TIP_LOW_M, PegTransferEnv
 from lerobot_fls.errors import FLSError
+from lerobot_fls.haptics import DEVICE_MAX_STIFFNESS_N_PER_M
 from lerobot_fls.journal import CollectionJournal, journal_path
+from lerobot_fls.layout import ARMS
 from lerobot_fls.phases import PhaseTracker, TransitionCondition, segment
 from lerobot_fls.plots import plot_exemplar
 from lerobot_fls.recording import IMAGE_KEY, DemonstrationWriter, dataset_features
@@ -275,6 +277,20 @@ def _build_dataset(root: Path, repo_id: str, journal: CollectionJournal, records
     shutil.rmtree(replaced, ignore_errors=True)
 
 
+def _check_feasible(constraints: ConstraintSet) -> None:
+    """Refuse constraints no collection can follow: a band outside the tips' workspace, or a feedback gain
+    stiffer than the haptic device can render."""
+    z_low_m, z_high_m = float(TIP_LOW_M[2]), float(TIP_HIGH_M[2])
+    for phase in constraints.phases:
+        for arm, (z_min, z_max) in zip(ARMS, phase.z_bounds_m):
+            if z_min < z_low_m or z_max > z_high_m:
+                raise CollectionError(f"phase {phase.index} ({phase.name}): the {arm} band [{z_min}, {z_max}] m "
+                                      f"leaves the tips' workspace [{z_low_m}, {z_high_m}] m above the board")
+    if constraints.k_p_n_per_m > DEVICE_MAX_STIFFNESS_N_PER_M:
+        raise CollectionError(f"k_p_n_per_m {constraints.k_p_n_per_m} N/m is stiffer than the haptic device renders "
+                              f"({DEVICE_MAX_STIFFNESS_N_PER_M} N/m)")
+
+
 def collection_started(root: str | Path) -> bool:
     """Whether ``root`` holds a collected dataset or the journal of a collection into it."""
     return Path(root).exists() or CollectionJournal(journal_path(root)).exists()
@@ -299,6 +315,7 @@ def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: st
         raise CollectionError(f"episodes_per_peg must be >= 1, got {episodes_per_peg}")
     if seed < 0:
         raise CollectionError(f"seed must be >= 0, got {seed}")
+    _check_feasible(constraints)
     root = Path(root)
     features = dataset_features((128, 96), EXTRA_FEATURES)
     operator = SimulatedSurgeonConfig(seed=seed)

@@ -17,8 +17,9 @@ Reward: the stage reached so far (0 to 3, see ``lerobot_fls.task``); the episode
 force of a forceps jaw on the board or a peg during the step, sampled every 10 ms, N) and
 ``max_contact_force_n`` (the same over the episode so far), and per arm (left, right): ``tip_pos_m``
 (2, 3) the simulated tip positions, ``tip_error_m`` the distance from the simulated tip to its target,
-``port_error_m`` the distance from the port point to the shaft axis, and ``ik_clamped``, whether the
-target was out of reach.
+``port_error_m`` the distance from the port point to the shaft axis, ``ik_clamped``, whether the
+target was out of reach, and ``action_clipped``, whether the commanded tip lay outside the workspace box
+(the action space) and was clipped to it.
 
 With ``shield_constraints`` (a constraints file from ``fls exemplar``) every command passes a
 ``lerobot_fls.shield.ConstraintShield`` in ``shield_mode`` ("hard", "soft" or "none") before the IK;
@@ -95,6 +96,10 @@ class PegTransferEnv(gym.Env):
             raise ValueError(f"unknown obs_type {obs_type!r}; valid values are {OBS_TYPES}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; the only render mode is 'rgb_array'")
+        for name, size in (("image_width", image_width), ("image_height", image_height),
+                           ("render_width", render_width), ("render_height", render_height)):
+            if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+                raise ValueError(f"{name} must be a positive number of pixels, got {size!r}")
         self.obs_type = obs_type
         self.render_mode = render_mode
         self.image_size = (image_width, image_height)
@@ -133,6 +138,7 @@ class PegTransferEnv(gym.Env):
         self.q_command = dict(self.home_q)
         self.tip_target = {s: np.array(self.layout.arm(s).home_tip_m) for s in ARMS}
         self.last_ik = {}
+        self.action_clipped = np.zeros(2, dtype=bool)
         self.episode_seed: int | None = None
         self.episode_steps = 0
         self.step_contact_force_n = 0.0
@@ -164,6 +170,7 @@ class PegTransferEnv(gym.Env):
         self.q_command = dict(self.home_q)
         self.tip_target = {s: np.array(self.layout.arm(s).home_tip_m) for s in ARMS}
         self.last_ik = {}
+        self.action_clipped = np.zeros(2, dtype=bool)
         self._hold_command(int(round(SETTLE_S / physics.model.opt.timestep)))
         self.tracker.reset()
         self.episode_seed, self.episode_steps = seed, 0
@@ -179,7 +186,9 @@ class PegTransferEnv(gym.Env):
             raise ActionError(f"action must have shape {self.action_space.shape}, got {u.shape}")
         if not np.all(np.isfinite(u)):
             raise ActionError(f"action contains NaN or infinite values: {u.tolist()}")
-        u = np.clip(u, self.action_space.low, self.action_space.high)
+        clipped = np.clip(u, self.action_space.low, self.action_space.high)
+        self.action_clipped = np.array([np.any(clipped[3 * i:3 * i + 3] != u[3 * i:3 * i + 3]) for i in range(2)])
+        u = clipped
         if self.shield is not None:
             self.last_shield_step = self.shield.filter(u)
             u = self.last_shield_step.command
@@ -308,4 +317,5 @@ class PegTransferEnv(gym.Env):
             "tip_error_m": np.array(tip_error),
             "port_error_m": np.array([p.port_error_m(s) for s in ARMS]),
             "ik_clamped": np.array([self.last_ik[s].clamped if s in self.last_ik else False for s in ARMS]),
+            "action_clipped": self.action_clipped.copy(),
         }

@@ -15,3 +15,7 @@ class ActionError(FLSError, ValueError):
 
 class IKError(FLSError):
     """The port-constrained IK could not be set up (a frame is missing, the model is inconsistent)."""
+
+
+class DatasetError(FLSError, ValueError):
+    """A path holds no readable LeRobotDataset (missing, empty, or with broken files)."""

@@ -18,6 +18,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_fls import MAX_EPISODE_STEPS
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
+from lerobot_fls.errors import DatasetError
 from lerobot_fls.oracle import ScriptedOracle
 from lerobot_fls.quiet import quiet_fd
 from lerobot_fls.task import task_string
@@ -119,12 +120,25 @@ def record_oracle_dataset(root: str | Path, repo_id: str, episodes: int, seed: i
     return LeRobotDataset(repo_id, root=root, video_backend=VIDEO_BACKEND)
 
 
+def open_dataset(root: str | Path, repo_id: str = "local/dataset") -> LeRobotDataset:
+    """The LeRobotDataset at the local folder ``root`` (PyAV decoding); ``DatasetError`` says why there is
+    none (instead of LeRobot's attempt to download a missing local dataset from the hub)."""
+    root = Path(root)
+    if not (root / "meta" / "info.json").is_file():
+        raise DatasetError(f"no LeRobot dataset at {root}: {root / 'meta' / 'info.json'} is missing")
+    try:
+        return LeRobotDataset(repo_id, root=root, video_backend=VIDEO_BACKEND)
+    except Exception as exc:  # LeRobot falls back to the hub on any unreadable local file
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise DatasetError(f"no readable LeRobot dataset at {root}: {reason}") from exc
+
+
 def load_u_trajectories(root: str | Path, repo_id: str = "local/dataset") -> list[np.ndarray]:
     """Per episode, the commands u (T + 1, 8): ``observation.state`` of every frame and the last action.
 
     Reads only the tabular data (no video decoding).
     """
-    dataset = LeRobotDataset(repo_id, root=root, video_backend=VIDEO_BACKEND)
+    dataset = open_dataset(root, repo_id)
     table = dataset.hf_dataset.select_columns(["episode_index", "observation.state", "action"]).with_format("numpy")
     episodes = np.asarray(table["episode_index"])
     states = np.stack(table["observation.state"])

@@ -82,6 +82,46 @@ def test_stats_and_push_dry_run_read_a_collected_dataset(tmp_path, exemplar, cap
         assert part in card, part
     push_with_a_fake_hub(root, card, capsys)
 
+    # An episode the sidecar marks as failed (what --keep-failures keeps) is left out of sigma_ave.
+    sidecar = json.loads((root / SIDECAR).read_text())
+    sidecar["episodes"][1]["success"] = False
+    (root / SIDECAR).write_text(json.dumps(sidecar))
+    assert main(["stats", "--root", str(root), "--json", str(tmp_path / "stats.json")]) == 0
+    assert json.loads((tmp_path / "stats.json").read_text())[str(root)]["episodes"] == 2
+    assert "failed episodes [1] left out" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("broken", ["missing", "empty", "no_data"])
+def test_push_dry_run_and_stats_refuse_a_root_without_a_readable_dataset(tmp_path, exemplar, capsys, broken):
+    from lerobot_fls.cli import main
+
+    root = tmp_path / "root"
+    if broken != "missing":
+        root.mkdir()
+    if broken == "no_data":
+        _collect(tmp_path, exemplar[1], "normal", "made", episodes_per_peg=1, seed=3)
+        (tmp_path / "made").rename(root)
+        for parquet in (root / "data").rglob("*.parquet"):
+            parquet.write_bytes(b"")
+    for command in (["push", "--root", str(root), "--repo-id", "someone/fls", "--dry-run"], ["stats", "--root", str(root)]):
+        assert main(command) == 2
+        error = capsys.readouterr().err
+        assert f"no {'readable ' if broken == 'no_data' else ''}LeRobot dataset at {root}" in error, error
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d["phases"][0]["z_bounds_m"].update(left=[4.0, 5.0]), "leaves the tips' workspace"),
+    (lambda d: d["phases"][1]["z_bounds_m"].update(right=[-0.02, 0.01]), "leaves the tips' workspace"),
+    (lambda d: d.update(k_p_n_per_m=1e300), "stiffer than the haptic device"),
+])
+def test_implausible_constraints_are_refused_before_anything_is_written(tmp_path, exemplar, change, message):
+    _, constraints, _ = exemplar
+    document = constraints.to_json_dict()
+    change(document)
+    with pytest.raises(CollectionError, match=message):
+        _collect(tmp_path, ConstraintSet.from_json_dict(document), "normal", "implausible")
+    assert list(tmp_path.iterdir()) == []
+
 
 def push_with_a_fake_hub(root, dry_run_card, capsys):
     """The real push with the Hub client's network methods replaced: the folder goes up, then the card

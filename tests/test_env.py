@@ -137,6 +137,16 @@ def test_out_of_range_action_is_clipped_to_the_action_space(env):
     np.testing.assert_allclose(info["tip_pos_m"][0], corner, atol=2e-3)  # and the tip went there
     assert obs["agent_pos"][6] == 1.0
     assert np.all(info["port_error_m"] < 1e-3)
+    assert info["action_clipped"].tolist() == [True, False]  # said, per arm
+    _, _, _, _, info = env.step(_hold(obs))
+    assert info["action_clipped"].tolist() == [False, False]
+
+
+@pytest.mark.parametrize("size", [{"image_width": 0}, {"image_height": -4}, {"render_width": 2.5}])
+def test_image_sizes_must_be_positive_pixel_counts(size):
+    name = next(iter(size))
+    with pytest.raises(ValueError, match=f"{name} must be a positive number of pixels"):
+        PegTransferEnv(**size)
 
 
 def test_doing_nothing_reaches_no_stage(env):
