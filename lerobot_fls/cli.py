@@ -398,6 +398,9 @@ def main(argv: list[str] | None = None) -> int:
     except FLSError as error:  # bad input: say what is wrong, without a traceback
         print(f"fls {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except OSError as error:  # a path that cannot be written or read (missing folder, a directory, full disk)
+        print(f"fls {args.command}: error: {error}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt as interrupt:  # Ctrl-C or kill: 128 + the signal number, as a shell reports it
         print(f"fls {args.command}: {interrupt or 'interrupted'}", file=sys.stderr)
         return 128 + getattr(interrupt, "signum", signal.SIGINT)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import re
 import subprocess
 import sys
 from dataclasses import asdict, dataclass
@@ -30,6 +31,8 @@ from lerobot_fls.shield import ConstraintShield
 from lerobot_fls.task import HANDED_OVER, LIFTED, PLACED, STAGE_NAMES
 
 REPORTED_STAGES = (LIFTED, HANDED_OVER, PLACED)
+EXCEPTION_LINE = re.compile(r"^[A-Za-z_][\w.]*(Error|Exception|Interrupt|Exit)\b[^:]*: ")
+"""A traceback's exception line (``module.SomeError: message``)."""
 
 
 class EvaluationError(FLSError):
@@ -81,8 +84,11 @@ def run_lerobot_eval(policy_path: Path, source_peg: int, episodes: int, seed: in
     environment = {**os.environ, "OMP_NUM_THREADS": str(torch_threads)}
     completed = subprocess.run(command, capture_output=True, text=True, env=environment)
     if completed.returncode != 0:
-        raise EvaluationError(f"lerobot-eval failed on source peg {source_peg} (rc {completed.returncode}):\n"
-                              f"{completed.stderr[-3000:]}")
+        output_dir.mkdir(parents=True, exist_ok=True)
+        log = output_dir / "lerobot_eval_stderr.log"
+        log.write_text(completed.stderr)
+        raise EvaluationError(f"lerobot-eval failed on source peg {source_peg} (rc {completed.returncode}): "
+                              f"{_exception_summary(completed.stderr)} (its whole output: {log})")
     info = json.loads((output_dir / "eval_info.json").read_text())
     (task,) = info["per_task"]
     max_stages = [int(round(r)) for r in task["metrics"]["max_rewards"]]
@@ -94,6 +100,13 @@ def run_lerobot_eval(policy_path: Path, source_peg: int, episodes: int, seed: in
     return PegEvaluation(source_peg, max_stages, seeds, steps=[r["steps"] for r in records],
                          max_contact_forces_n=[r["max_contact_force_n"] for r in records],
                          shield=[r["shield"] for r in records] if shield is not None else None)
+
+
+def _exception_summary(stderr: str, max_chars: int = 200) -> str:
+    """The last two exception lines of a Python traceback (the error, then its cause), each cut short."""
+    lines = [line.strip() for line in stderr.splitlines()]
+    exceptions = [line for line in lines if EXCEPTION_LINE.match(line)] or [line for line in lines if line][-1:]
+    return " <- ".join(line[:max_chars] for line in reversed(exceptions[-2:]))
 
 
 def _read_episode_record(record_dir: Path, seed: int) -> dict:

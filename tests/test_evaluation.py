@@ -36,3 +36,14 @@ def test_a_thread_count_below_one_is_refused(tmp_path):
     with pytest.raises(EvaluationError, match="torch_threads must be positive"):
         evaluate_policy(tmp_path, tmp_path / "out", torch_threads=0)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_failing_lerobot_eval_is_one_line_with_a_pointer_to_its_output(tmp_path, capsys):
+    from lerobot_fls.cli import main
+
+    (tmp_path / "config.json").write_text('{"type": "no_such_policy"}')
+    assert main(["evaluate", "--policy-path", str(tmp_path), "--out", str(tmp_path / "out"),
+                 "--episodes-per-peg", "1"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert len(error.splitlines()) == 1 and "lerobot-eval failed on source peg 0" in error, error
+    assert "no_such_policy" in error and "lerobot_eval_stderr.log" in error
