@@ -36,6 +36,9 @@ per-episode figures that ``lerobot-eval`` does not keep reach ``fls evaluate``.
 from __future__ import annotations
 
 import json
+import os
+import sys
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +66,23 @@ TIP_HIGH_M = np.array([0.085, 0.065, 0.09], dtype=np.float32)
 SETTLE_S = 0.2
 RING_XY_JITTER_M = 0.0004
 RING_YAW_JITTER_RAD = np.deg2rad(5.0)
+
+
+_LIVE_ENVS: weakref.WeakSet[PegTransferEnv] = weakref.WeakSet()
+
+
+def _release_gl_before_fork() -> None:
+    """Drop every renderer and the EGL display before the process forks (e.g. gymnasium's async vector
+    env): a child inheriting them hangs on its first render. Both processes make new ones when they
+    next render."""
+    for env in list(_LIVE_ENVS):
+        env.release_renderers()
+    egl = sys.modules.get("mujoco.egl")
+    if egl is not None:
+        egl._terminate_display()  # what MuJoCo runs at exit; the next GLContext initializes a new display
+
+
+os.register_at_fork(before=_release_gl_before_fork)
 
 
 def ring_yaw_facing(layout: BoardLayout, peg_xy_m: np.ndarray, side: str = "right") -> float:
@@ -122,6 +142,7 @@ class PegTransferEnv(gym.Env):
                                    JOINT_TARGET_DECIMALS) for s in ARMS}
         self.tracker = StageTracker(self.layout)
         self._renderers: dict[str, mujoco.Renderer] = {}  # made lazily, in the process that renders
+        _LIVE_ENVS.add(self)
         low = np.concatenate([TIP_LOW_M, TIP_LOW_M, [0.0, 0.0]]).astype(np.float32)
         high = np.concatenate([TIP_HIGH_M, TIP_HIGH_M, [1.0, 1.0]]).astype(np.float32)
         self.action_space = spaces.Box(low, high, dtype=np.float32)
@@ -224,6 +245,10 @@ class PegTransferEnv(gym.Env):
 
     def close(self) -> None:
         self._write_episode_record()
+        self.release_renderers()
+
+    def release_renderers(self) -> None:
+        """Close the cameras' renderers (and their GL contexts); the next render makes new ones."""
         for renderer in self._renderers.values():
             renderer.close()
         self._renderers.clear()

@@ -1,5 +1,8 @@
 """The gymnasium env: API compliance, determinism, reset options, bad input."""
 
+import subprocess
+import sys
+import textwrap
 import warnings
 
 import gymnasium as gym
@@ -154,3 +157,25 @@ def test_doing_nothing_reaches_no_stage(env):
     for _ in range(20):
         obs, reward, terminated, _, info = env.step(_hold(obs))
     assert reward == 0.0 and info["stage"] == 0 and not terminated
+
+
+def test_async_vector_env_after_a_reset_in_the_parent_does_not_hang():
+    """gymnasium's async vector env forks; a renderer or EGL display inherited by the children would hang
+    their first render (run in a subprocess, so that a hang fails the test instead of stalling it)."""
+    script = textwrap.dedent("""
+        import gymnasium as gym
+        import lerobot_fls
+        env = gym.make(lerobot_fls.ENV_ID)
+        first, _ = env.reset(seed=0)
+        vec = gym.make_vec(lerobot_fls.ENV_ID, num_envs=2, vectorization_mode="async")
+        obs, _ = vec.reset(seed=0)
+        for _ in range(2):
+            vec.step(vec.action_space.sample())
+        vec.close()
+        assert (obs["pixels"]["endoscope"][0] == first["pixels"]["endoscope"]).all()
+        again, _ = env.reset(seed=0)  # the parent renders again after the fork
+        assert (again["pixels"]["endoscope"] == first["pixels"]["endoscope"]).all()
+        env.close()
+    """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
