@@ -165,8 +165,8 @@ def evaluate_policy(policy_path: str | Path, output_dir: str | Path, episodes_pe
 def episode_records(report: dict) -> list[dict]:
     """One record per episode of an ``evaluate_policy`` report, peg by peg: ``seed``, ``source_peg``,
     ``stage``, ``steps``, ``max_contact_force_n``, and the shield's figures (``steps_changed`` as
-    ``shield_steps``, ``max_correction_m``, ``steps_below_band``, ``unexpected_jaw_events``) when a
-    shield ran."""
+    ``shield_steps``, ``max_correction_m``, ``steps_below_band``, ``max_depth_below_band_m``,
+    ``unexpected_jaw_events``) when a shield ran."""
     records = []
     for peg in report["episodes"]:
         shield = peg["shield"] or [None] * len(peg["seeds"])
@@ -177,6 +177,7 @@ def episode_records(report: dict) -> list[dict]:
             if figures is not None:
                 record |= {"shield_steps": figures["steps_changed"], "max_correction_m": figures["max_correction_m"],
                            "steps_below_band": figures["steps_below_band"],
+                           "max_depth_below_band_m": figures["max_depth_below_band_m"],
                            "unexpected_jaw_events": figures["unexpected_jaw_events"]}
             records.append(record)
     return records

@@ -13,8 +13,10 @@ band of the current phase; x, y and the jaws pass unchanged. Modes:
 - ``none``: change nothing; the phase and the safety figures are still tracked (the baseline).
 
 Per episode it counts the steps it changed, the largest correction (m), the steps with a simulated tip
-below the band of its phase, and the jaw events the tracker could not place (a desynchronisation:
-the policy skipped a phase, re-grasped in an unexpected order or stalled).
+below the band of its phase (a tip the shield holds on the band's lower edge counts too, from the
+sub-millimetre tracking lag), how deep a tip went below its band at most (m), and the jaw events the
+tracker could not place (a desynchronisation: the policy skipped a phase, re-grasped in an unexpected
+order or stalled).
 """
 
 from __future__ import annotations
@@ -57,13 +59,15 @@ class ShieldEpisode:
     steps_changed: int = 0
     max_correction_m: float = 0.0
     steps_below_band: int = 0
+    max_depth_below_band_m: float = 0.0
     unexpected_jaw_events: int = 0
     phases_reached: int = 1
 
     def as_record(self) -> dict:
         """The JSON record of the episode (without the per-step corrections)."""
         return {"steps_changed": self.steps_changed, "max_correction_m": self.max_correction_m,
-                "steps_below_band": self.steps_below_band, "unexpected_jaw_events": self.unexpected_jaw_events,
+                "steps_below_band": self.steps_below_band, "max_depth_below_band_m": self.max_depth_below_band_m,
+                "unexpected_jaw_events": self.unexpected_jaw_events,
                 "phases_reached": self.phases_reached}
 
 
@@ -129,8 +133,10 @@ class ConstraintShield:
     def observe(self, executed: np.ndarray, tip_z_m: np.ndarray) -> int:
         """After the step: count a simulated tip (heights ``tip_z_m`` (2,), m) below the band that applied,
         advance the phase on the ``executed`` command (8,); returns the new phase."""
-        if np.any(np.asarray(tip_z_m) < self._bounds_in_force[:, 0]):
+        depth_m = float(np.max(self._bounds_in_force[:, 0] - np.asarray(tip_z_m)))
+        if depth_m > 0.0:
             self.episode.steps_below_band += 1
+            self.episode.max_depth_below_band_m = max(self.episode.max_depth_below_band_m, depth_m)
         phase = self.tracker.update(executed)
         self.episode.unexpected_jaw_events = self.tracker.unexpected_events
         self.episode.phases_reached = max(self.episode.phases_reached, phase + 1)

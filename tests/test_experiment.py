@@ -212,7 +212,8 @@ def test_shield_runs_a_finished_cell_in_each_mode_and_reports(tiny, tmp_path, ca
         result = json.loads((tmp_path / "shield" / f"rnnpb_constrained_s0_{mode}.json").read_text())
         assert result["shield"] == mode
         assert {"policy", "dataset", "seed", "updates", "train_seconds", "episodes"} <= set(result)
-        assert {"shield_steps", "steps_below_band", "max_contact_force_n", "stage"} <= set(result["episodes"][0])
+        assert {"shield_steps", "steps_below_band", "max_depth_below_band_m", "max_contact_force_n",
+                "stage"} <= set(result["episodes"][0])
     none = json.loads((tmp_path / "shield" / "rnnpb_constrained_s0_none.json").read_text())
     assert [e["stage"] for e in none["episodes"]] == [e["stage"] for e in paper["episodes"]]
     assert all(e["shield_steps"] == 0 for e in none["episodes"])

@@ -83,6 +83,7 @@ def test_none_mode_changes_nothing_but_counts_a_tip_below_its_band():
     np.testing.assert_array_equal(step.command, u)
     shield.observe(u, tip_z_m=np.array([0.05, 0.005]))
     assert shield.episode.steps_below_band == 1 and shield.episode.steps_changed == 0
+    assert shield.episode.max_depth_below_band_m == pytest.approx(BANDS[0][1][0] - 0.005)
 
 
 def test_the_band_follows_the_phase_the_executed_commands_reach():

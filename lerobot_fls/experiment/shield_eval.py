@@ -81,13 +81,23 @@ def load_shield_results(spec: ExperimentSpec) -> list[dict]:
             if result_path(spec, c, m).is_file()]
 
 
+def _depth_below_band_mm(episodes: list[dict]) -> str:
+    """Median / max over episodes of the deepest excursion below the band (mm); results made before the
+    figure was recorded say so."""
+    if any("max_depth_below_band_m" not in x for x in episodes):
+        return "not recorded"
+    depths = [1e3 * x["max_depth_below_band_m"] for x in episodes]
+    return f"{np.median(depths):.1f} / {np.max(depths):.1f}"
+
+
 def shield_markdown(results: list[dict]) -> str:
     """Per cell and mode: stage k/n (Wilson 95 %), the safety figures; then Constrained minus Normal
     per (policy, mode) and stage, over the seeds both have."""
     lines = ["## Success and safety per shield mode", "",
              "| policy | dataset | seed | shield | take | pass | insert | steps changed, mean | largest correction (mm) "
-             "| steps with a tip below its band, mean | forceps force on board or peg, median / max (N) "
-             "| unplaced jaw events |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| steps with a tip below its band, mean | deepest a tip went below its band, median / max (mm) "
+             "| forceps force on board or peg, median / max (N) | unplaced jaw events |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         e = r["episodes"]
         rates = [stage_rate(e, s) for s in STAGES.values()]
@@ -96,8 +106,8 @@ def shield_markdown(results: list[dict]) -> str:
             f"| {r['policy']} | {r['dataset']} | {r['seed']} | {r['shield']} | "
             + " | ".join(format_rate(x) for x in rates)
             + f" | {np.mean([x['shield_steps'] for x in e]):.1f} | {1e3 * max(x['max_correction_m'] for x in e):.1f}"
-            f" | {np.mean([x['steps_below_band'] for x in e]):.1f} | {np.median(forces):.2f} / {np.max(forces):.2f}"
-            f" | {sum(x['unexpected_jaw_events'] for x in e)} |")
+            f" | {np.mean([x['steps_below_band'] for x in e]):.1f} | {_depth_below_band_mm(e)}"
+            f" | {np.median(forces):.2f} / {np.max(forces):.2f} | {sum(x['unexpected_jaw_events'] for x in e)} |")
     lines += ["", "## Constrained minus Normal per shield mode (Newcombe 95 % interval, Fisher's exact p)", "",
               "| policy | shield | seeds | " + " | ".join(STAGES) + " |", "|---|---|---|" + "---|" * len(STAGES)]
     groups: dict[tuple, dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
