@@ -191,7 +191,8 @@ def read_sidecar(root: Path) -> dict:
     try:
         sidecar = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        raise CollectionError(f"{root} has no readable {SIDECAR} ({exc}); it was not written by fls collect") from exc
+        raise CollectionError(f"{root} has no readable {SIDECAR} ({exc}): it was not made by fls collect, or a "
+                              "LeRobot dataset edit (lerobot-edit-dataset) left it behind") from exc
     if sidecar.get("format") != SIDECAR_FORMAT or sidecar.get("version") != SIDECAR_VERSION:
         raise CollectionError(f"{path} is not a {SIDECAR_FORMAT} v{SIDECAR_VERSION} file")
     return sidecar

@@ -91,6 +91,22 @@ def test_stats_and_push_dry_run_read_a_collected_dataset(tmp_path, exemplar, cap
     assert "failed episodes [1] left out" in capsys.readouterr().err
 
 
+def test_fls_commands_say_what_a_lerobot_dataset_edit_left_behind(tmp_path, exemplar, capsys):
+    from lerobot_fls.cli import main
+
+    _collect(tmp_path, exemplar[1], "normal", "source", episodes_per_peg=1, seed=3)
+    edited = tmp_path / "edited"
+    subprocess.run([sys.executable, "-m", "lerobot.scripts.lerobot_edit_dataset", "--repo_id", "local/source",
+                    "--root", str(tmp_path / "source"), "--new_repo_id", "local/edited", "--new_root", str(edited),
+                    "--operation.type", "delete_episodes", "--operation.episode_indices", "[1]"],
+                   check=True, capture_output=True, timeout=300)
+    assert main(["stats", "--root", str(edited), "--json", str(tmp_path / "stats.json")]) == 0
+    assert json.loads((tmp_path / "stats.json").read_text())[str(edited)]["episodes"] == 2
+    assert "dropped by a LeRobot dataset edit" in capsys.readouterr().err
+    assert main(["push", "--root", str(edited), "--repo-id", "someone/fls", "--dry-run"]) == 2
+    assert "lerobot-edit-dataset" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("broken", ["missing", "empty", "no_data"])
 def test_push_dry_run_and_stats_refuse_a_root_without_a_readable_dataset(tmp_path, exemplar, capsys, broken):
     from lerobot_fls.cli import main
