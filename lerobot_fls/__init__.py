@@ -10,3 +10,17 @@ MAX_EPISODE_STEPS = 400  # 40 s at 10 Hz: the simulated surgeon takes 24-35 s, t
 
 if ENV_ID not in registry:
     register(id=ENV_ID, entry_point="lerobot_fls.env:PegTransferEnv", max_episode_steps=MAX_EPISODE_STEPS)
+
+
+def __getattr__(name: str):
+    """The operators, for LeRobot's ``make_teleoperator_from_config`` (which looks for a config's device
+    class in this package); imported on first use, so that importing the package stays light."""
+    if name == "SimulatedSurgeon":
+        from lerobot_fls.surgeon import SimulatedSurgeon
+
+        return SimulatedSurgeon
+    if name == "ScriptedOracleOperator":
+        from lerobot_fls.operators import ScriptedOracleOperator
+
+        return ScriptedOracleOperator
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -13,6 +13,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from lerobot.teleoperators.config import TeleoperatorConfig
+from lerobot.utils.import_utils import register_third_party_plugins
+
 from lerobot_fls.collect import (
     MODES,
     SIDECAR,
@@ -38,6 +41,8 @@ from lerobot_fls.zstats import trajectories_sigma_ave_mm2
 
 PAPER_SPEC = "results/paper/experiment.toml"
 """The paper experiment's spec, relative to the repository root (``fls experiment --spec`` default)."""
+DEFAULT_OPERATOR = "fls_simulated_surgeon"
+"""``fls collect --operator`` default: the simulated surgeon."""
 PUSH_IGNORED_PREFIXES = ("images/",)
 """What ``LeRobotDataset.push_to_hub`` leaves out of the upload (its ``ignore_patterns``)."""
 
@@ -115,7 +120,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         status = cmd_collect(argparse.Namespace(mode=mode, constraints=constraints_path, root=root,
                                                 repo_id=f"local/fls_peg_transfer_{mode}",
                                                 episodes_per_peg=args.episodes_per_peg, seed=args.seed,
-                                                keep_failures=False, resume=collection_started(root)))
+                                                keep_failures=False, resume=collection_started(root),
+                                                operator=DEFAULT_OPERATOR))
         if status:
             return status
 
@@ -152,12 +158,27 @@ def cmd_exemplar(args: argparse.Namespace) -> int:
     return 0
 
 
+def _operator_config(operator_type: str) -> TeleoperatorConfig | None:
+    """The default config of a registered Teleoperator type (the project's, or an installed
+    ``lerobot_teleoperator_*`` plugin's); None for the default simulated surgeon, which ``collect``
+    seeds with the collection's seed."""
+    if operator_type == DEFAULT_OPERATOR:
+        return None
+    register_third_party_plugins()  # installed lerobot_teleoperator_* devices register their types
+    try:
+        return TeleoperatorConfig.get_choice_class(operator_type)()
+    except KeyError as exc:
+        known = ", ".join(sorted(TeleoperatorConfig.get_known_choices()))
+        raise FLSError(f"unknown operator {operator_type!r}; registered Teleoperator types: {known}") from exc
+
+
 def cmd_collect(args: argparse.Namespace) -> int:
     """Exit status 1 when a demonstration slot ended without a success after its attempts."""
     constraint_set = ConstraintSet.load(args.constraints)
     try:
         report = collect(args.mode, constraint_set, args.root, args.repo_id, episodes_per_peg=args.episodes_per_peg,
-                         seed=args.seed, keep_failures=args.keep_failures, resume=args.resume)
+                         seed=args.seed, keep_failures=args.keep_failures, resume=args.resume,
+                         operator=_operator_config(args.operator))
     except OSError as error:  # disk full, read-only folder, ...: what is journaled stays
         raise FLSError(f"{error}; every finished demonstration is kept in {journal_path(args.root)}: "
                        "fix the cause and rerun the same command with --resume") from error
@@ -329,6 +350,10 @@ def main(argv: list[str] | None = None) -> int:
     collect_cmd.add_argument("--episodes-per-peg", type=int, default=4)
     collect_cmd.add_argument("--seed", type=int, default=0)
     collect_cmd.add_argument("--keep-failures", action="store_true", help="also store failed demonstrations")
+    collect_cmd.add_argument("--operator", default=DEFAULT_OPERATOR,
+                             help="registered LeRobot Teleoperator type that demonstrates, with its default config "
+                                  "(fls_simulated_surgeon, fls_scripted_oracle, or a device following "
+                                  "lerobot_fls.operators)")
     collect_cmd.add_argument("--resume", action="store_true",
                              help="continue the interrupted collection at --root (with the same arguments)")
     collect_cmd.set_defaults(func=cmd_collect)

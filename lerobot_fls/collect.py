@@ -26,20 +26,23 @@ from pathlib import Path
 
 import numpy as np
 from lerobot.datasets import LeRobotDatasetMetadata
+from lerobot.teleoperators.config import TeleoperatorConfig
+from lerobot.teleoperators.utils import make_teleoperator_from_config
 from tqdm import tqdm
 
 from lerobot_fls.constraints import ConstraintSet, extract_constraints, feedback_force
 from lerobot_fls.dataset_card import build_card
 from lerobot_fls.env import TIP_HIGH_M, TIP_LOW_M, PegTransferEnv
 from lerobot_fls.errors import FLSError
-from lerobot_fls.haptics import DEVICE_MAX_STIFFNESS_N_PER_M
+from lerobot_fls.haptics import DEVICE_MAX_FORCE_N, DEVICE_MAX_STIFFNESS_N_PER_M
 from lerobot_fls.journal import CollectionJournal, journal_path
 from lerobot_fls.layout import ARMS
+from lerobot_fls.operators import FEEDBACK_NAMES, DemonstrationOperator, action_to_u
 from lerobot_fls.phases import PhaseTracker, TransitionCondition, segment
 from lerobot_fls.plots import plot_exemplar
 from lerobot_fls.recording import IMAGE_KEY, DemonstrationWriter, dataset_features
 from lerobot_fls.task import task_string
-from lerobot_fls.surgeon import FEEDBACK_NAMES, SimulatedSurgeon, SimulatedSurgeonConfig
+from lerobot_fls.surgeon import SimulatedSurgeonConfig
 
 MODES = ("constrained", "normal")
 SIDECAR = "meta/fls_collection.json"
@@ -67,12 +70,13 @@ class CollectionError(FLSError, ValueError):
 
 @dataclass
 class Demonstration:
-    """One surgeon episode: the commands u (T + 1, 8) including u_0, whether it succeeded, grasp attempts
-    per arm, and jaw events the phase tracker could not place."""
+    """One operator episode: the commands u (T + 1, 8) including u_0, whether it succeeded, the operator's
+    notes on it (e.g. the surgeon's grasp attempts per arm), and jaw events the phase tracker could not
+    place."""
 
     u: np.ndarray
     success: bool
-    grasp_attempts: dict[str, int]
+    notes: dict
     unexpected_jaw_events: int
 
 
@@ -90,21 +94,21 @@ class CollectionReport:
     already_complete: bool = False  # a resume found the collection finished and did nothing
 
 
-def _run_episode(env: PegTransferEnv, surgeon: SimulatedSurgeon, seed: int, source_peg: int,
+def _run_episode(env: PegTransferEnv, operator: DemonstrationOperator, seed: int, source_peg: int,
                  constraints: ConstraintSet | None, feedback: bool, record: bool
                  ) -> tuple[Demonstration, dict[str, np.ndarray] | None]:
-    """Reset env and surgeon, run the surgeon to its end; with ``record``, also the episode's frame
-    columns (the dataset's keys, one row per step)."""
+    """Reset the env, run the operator's demonstration to its end through the operator protocol; with
+    ``record``, also the episode's frame columns (the dataset's keys, one row per step)."""
     obs, _ = env.reset(seed=seed, options={"source_peg": source_peg})
-    surgeon.reset(seed=seed)
+    operator.start_demonstration(env, seed)
     tracker = PhaseTracker(constraints.collection_condition, constraints.expected_triggers) if constraints else None
     u_trace = [obs["agent_pos"].copy()]
     phase = tracker.update(u_trace[0]) if tracker else 0
     info = {"is_success": False}
     columns: dict[str, list] = {key: [] for key in (IMAGE_KEY, "observation.state", "action", *EXTRA_FEATURES)}
+    force = np.zeros(2, dtype=np.float32)  # on the devices while the next command is made (N)
     for _ in range(MAX_EPISODE_STEPS):
-        force = surgeon.force_z_n.astype(np.float32)
-        action = surgeon.action_array()
+        action = action_to_u(operator.get_action())
         if record:
             bounds = constraints.bounds_for(phase) if constraints else np.full((2, 2), np.nan)
             columns[IMAGE_KEY].append(obs["pixels"]["endoscope"])
@@ -119,13 +123,14 @@ def _run_episode(env: PegTransferEnv, surgeon: SimulatedSurgeon, seed: int, sour
             phase = tracker.update(u_trace[-1])
         if feedback:
             z = u_trace[-1][[2, 5]]
-            push = feedback_force(z, constraints.bounds_for(phase), constraints.k_p_n_per_m,
-                                  surgeon.config.max_force_n)
-            surgeon.send_feedback(dict(zip(FEEDBACK_NAMES, push.tolist(), strict=True)))
-        if surgeon.done:
+            push = feedback_force(z, constraints.bounds_for(phase), constraints.k_p_n_per_m, DEVICE_MAX_FORCE_N)
+            operator.send_feedback(dict(zip(FEEDBACK_NAMES, push.tolist(), strict=True)))
+            force = push.astype(np.float32)
+        status = operator.demonstration_status()
+        if status.done:
             break
-    demo = Demonstration(np.array(u_trace), bool(info["is_success"]) and not surgeon.failed,
-                         dict(surgeon.grasp_attempts), tracker.unexpected_events if tracker else 0)
+    demo = Demonstration(np.array(u_trace), bool(info["is_success"]) and not status.failed, dict(status.notes),
+                         tracker.unexpected_events if tracker else 0)
     return demo, {key: np.stack(rows) for key, rows in columns.items()} if record else None
 
 
@@ -139,7 +144,7 @@ def run_exemplar(out: str | Path, seed: int = 0, source_peg: int = 0, k_p_n_per_
     """
     condition = condition or TransitionCondition(n_stop=20)
     env = PegTransferEnv()
-    surgeon = SimulatedSurgeon(SimulatedSurgeonConfig.exemplar(seed), env)
+    surgeon = make_teleoperator_from_config(SimulatedSurgeonConfig.exemplar(seed))
     try:
         demo, _ = _run_episode(env, surgeon, seed, source_peg, None, False, record=False)
     finally:
@@ -242,9 +247,8 @@ def _sidecar(header: dict, records: list[dict], complete: bool, n_pegs: int) -> 
     kept = [r for r in records if r["kept"]]
     pegs = [str(p) for p in range(n_pegs)]
     wanted = header["protocol"]["episodes_per_peg"]
-    episodes = [{"episode_index": i, "source_peg": r["source_peg"], "seed": r["seed"], "success": r["success"],
-                 "frames": r["frames"], "grasp_attempts": r["grasp_attempts"],
-                 "unexpected_jaw_events": r["unexpected_jaw_events"]} for i, r in enumerate(kept)]
+    episodes = [{"episode_index": i} | {k: v for k, v in r.items() if k not in ("attempt", "kept")}
+                for i, r in enumerate(kept)]
 
     def count(peg: str, success: bool) -> int:
         return sum(1 for r in records if str(r["source_peg"]) == peg and r["success"] == success)
@@ -292,6 +296,13 @@ def _check_feasible(constraints: ConstraintSet) -> None:
                               f"({DEVICE_MAX_STIFFNESS_N_PER_M} N/m)")
 
 
+def _operator_record(operator: TeleoperatorConfig) -> dict:
+    """The operator's config as the protocol records it: its fields, and its type unless it is the
+    default simulated surgeon (whose record predates other operators)."""
+    fields = asdict(operator) | {"calibration_dir": None}
+    return fields if isinstance(operator, SimulatedSurgeonConfig) else {"type": operator.type} | fields
+
+
 def collection_started(root: str | Path) -> bool:
     """Whether ``root`` holds a collected dataset or the journal of a collection into it."""
     return Path(root).exists() or CollectionJournal(journal_path(root)).exists()
@@ -299,12 +310,16 @@ def collection_started(root: str | Path) -> bool:
 
 def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: str, episodes_per_peg: int = 4,
             seed: int = 0, keep_failures: bool = False, resume: bool = False, max_attempts: int = 3,
-            progress: bool = True, depth_bias_std_m: float | None = None) -> CollectionReport:
+            progress: bool = True, depth_bias_std_m: float | None = None,
+            operator: TeleoperatorConfig | None = None) -> CollectionReport:
     """Collect ``episodes_per_peg`` successful demonstrations per source peg into a LeRobotDataset.
 
-    ``depth_bias_std_m``: the simulated surgeon's depth misjudgement (None: its default, 2 mm).
+    ``operator``: the config of the operator that demonstrates (any ``TeleoperatorConfig`` whose device
+    follows ``lerobot_fls.operators.DemonstrationOperator``; built by LeRobot's factory); None: the
+    simulated surgeon seeded with ``seed`` and, if given, ``depth_bias_std_m`` as its depth misjudgement
+    (m, its default 2 mm).
 
-    Attempt a of the collection uses env and surgeon seed ``seed * 10_000 + a``; each demonstration slot
+    Attempt a of the collection uses env and operator seed ``seed * 10_000 + a``; each demonstration slot
     is tried up to ``max_attempts`` times; failures are counted (and kept when ``keep_failures``). Every
     finished attempt goes to the journal (``lerobot_fls.journal``) at once, and the dataset is built from
     it at the end, or when the run is interrupted. ``resume`` continues a collection with the same
@@ -319,15 +334,19 @@ def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: st
     _check_feasible(constraints)
     root = Path(root)
     features = dataset_features((128, 96), EXTRA_FEATURES)
-    operator = SimulatedSurgeonConfig(seed=seed)
-    if depth_bias_std_m is not None:
-        if depth_bias_std_m < 0:
-            raise CollectionError(f"depth_bias_std_m must be >= 0, got {depth_bias_std_m}")
-        operator = replace(operator, depth_bias_std_m=depth_bias_std_m)
+    if operator is None:
+        operator = SimulatedSurgeonConfig(seed=seed)
+        if depth_bias_std_m is not None:
+            if depth_bias_std_m < 0:
+                raise CollectionError(f"depth_bias_std_m must be >= 0, got {depth_bias_std_m}")
+            operator = replace(operator, depth_bias_std_m=depth_bias_std_m)
+    elif depth_bias_std_m is not None:
+        raise CollectionError("depth_bias_std_m is a parameter of the default simulated surgeon; with an "
+                              "operator config, set it there")
     header = json.loads(json.dumps({  # as it reads back from the journal
         "mode": mode, "constraints": constraints.to_json_dict(),
         "protocol": {"episodes_per_peg": episodes_per_peg, "seed": seed, "keep_failures": keep_failures,
-                     "max_attempts": max_attempts, "operator": asdict(operator) | {"calibration_dir": None}}}))
+                     "max_attempts": max_attempts, "operator": _operator_record(operator)}}))
     journal = CollectionJournal(journal_path(root))
     if not resume:
         if collection_started(root):
@@ -350,14 +369,17 @@ def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: st
 
 
 def _collect_from_journal(journal: CollectionJournal, root: Path, repo_id: str, header: dict,
-                          constraints: ConstraintSet, operator: SimulatedSurgeonConfig, features: dict,
+                          constraints: ConstraintSet, operator_config: TeleoperatorConfig, features: dict,
                           progress: bool) -> CollectionReport:
     """Run the protocol's attempts that the journal lacks, then build the dataset from it."""
     mode, protocol = header["mode"], header["protocol"]
     records = journal.records()
     env = PegTransferEnv()
-    surgeon = SimulatedSurgeon(operator, env)
-    surgeon.connect()
+    operator = make_teleoperator_from_config(operator_config)
+    if not isinstance(operator, DemonstrationOperator):
+        raise CollectionError(f"operator {operator_config.type!r} is a Teleoperator without the demonstration "
+                              "protocol (start_demonstration, demonstration_status; see lerobot_fls.operators)")
+    operator.connect()
     n_pegs = len(env.layout.source_pegs_m)
     slots = [p for p in range(n_pegs) for _ in range(protocol["episodes_per_peg"])]
     start = time.perf_counter()
@@ -368,11 +390,11 @@ def _collect_from_journal(journal: CollectionJournal, root: Path, repo_id: str, 
             for _ in range(protocol["max_attempts"]):
                 if attempt == len(records):
                     episode_seed = protocol["seed"] * 10_000 + attempt
-                    demo, frames = _run_episode(env, surgeon, episode_seed, peg, constraints,
+                    demo, frames = _run_episode(env, operator, episode_seed, peg, constraints,
                                                 mode == "constrained", record=True)
                     kept = demo.success or protocol["keep_failures"]
                     record = {"attempt": attempt, "source_peg": peg, "seed": episode_seed, "success": demo.success,
-                              "kept": kept, "frames": int(len(demo.u) - 1), "grasp_attempts": demo.grasp_attempts,
+                              "kept": kept, "frames": int(len(demo.u) - 1), **demo.notes,
                               "unexpected_jaw_events": demo.unexpected_jaw_events}
                     journal.append(record, frames if kept else None)
                     records.append(record)
@@ -392,6 +414,7 @@ def _collect_from_journal(journal: CollectionJournal, root: Path, repo_id: str, 
         ) from interrupt
     finally:
         bar.close()
+        operator.disconnect()
         env.close()
     sidecar = _sidecar(header, records, complete=True, n_pegs=n_pegs)
     if sidecar["episodes"]:

@@ -13,6 +13,7 @@ from huggingface_hub import DatasetCard
 from lerobot.datasets import LeRobotDatasetMetadata
 from lerobot.datasets.utils import create_lerobot_dataset_card
 
+from lerobot_fls.haptics import DEVICE_MAX_FORCE_N
 from lerobot_fls.layout import ARMS
 
 LICENSE = "apache-2.0"
@@ -39,7 +40,7 @@ def _description(repo_id: str, sidecar: dict, image_shape: tuple[int, ...]) -> s
     height, width = image_shape[:2]
     how = ("with force feedback: per phase, z bounds from one exemplary demonstration; a tracker follows the "
            "phase online and a spring force (k_p = {k_p:g} N/m, at most {f_max:g} N) pushes the operator's "
-           "devices back inside the band".format(k_p=constraints["k_p_n_per_m"], f_max=operator["max_force_n"])
+           "devices back inside the band".format(k_p=constraints["k_p_n_per_m"], f_max=DEVICE_MAX_FORCE_N)
            if mode == "constrained" else
            "without force feedback (the paper's Normal baseline); phases and bounds are still tracked and "
            "recorded, and `feedback_force_z` is zero by design")
@@ -50,6 +51,15 @@ def _description(repo_id: str, sidecar: dict, image_shape: tuple[int, ...]) -> s
     kept = (f"{len(episodes) - failed} successful demonstrations" +
             (f" and {failed} failed ones (marked `success: false` in `meta/fls_collection.json`)" if failed else ""))
     kept_rule = "failed attempts are kept" if protocol["keep_failures"] else "only successful demonstrations are kept"
+    if "type" in operator:  # another operator than the default simulated surgeon
+        who = (f"the LeRobot teleoperator `{operator['type']}` (its parameters are in "
+               "`meta/fls_collection.json`).")
+    else:
+        who = f"""a simulated surgeon at two haptic devices (lerobot-fls `SimulatedSurgeon`). It reads the ring \
+pose and the jaw contacts from the simulator and adds the errors of a person judging them from a \
+monocular image: a depth (z) misjudgement drawn per approach (std {1e3 * operator['depth_bias_std_m']:g} mm), \
+a lateral error (std {1e3 * operator['lateral_noise_std_m']:g} mm), a low-pass tremor, pauses at aim points, \
+per-episode speed and carry height, and re-grasps after a failed grasp."""
     return f"""**{repo_id}**
 
 FLS peg transfer in simulation (the lerobot-fls MuJoCo scene): {kept}, collected {how}.
@@ -75,11 +85,7 @@ which is expected.
 
 ### How it was made
 
-- Operator: a simulated surgeon at two haptic devices (lerobot-fls `SimulatedSurgeon`). It reads the ring \
-pose and the jaw contacts from the simulator and adds the errors of a person judging them from a \
-monocular image: a depth (z) misjudgement drawn per approach (std {1e3 * operator['depth_bias_std_m']:g} mm), \
-a lateral error (std {1e3 * operator['lateral_noise_std_m']:g} mm), a low-pass tremor, pauses at aim points, \
-per-episode speed and carry height, and re-grasps after a failed grasp.
+- Operator: {who}
 - Protocol: {protocol['episodes_per_peg']} demonstrations per source peg, seed {protocol['seed']}; each slot is \
 tried up to {protocol['max_attempts']} times; {kept_rule} ({sidecar['attempts']} attempts in all).
 - Constraints, from the exemplary demonstration (S with n_stop = \

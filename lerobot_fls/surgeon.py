@@ -14,16 +14,14 @@ intent through a first-order impedance model (stiffness ``hand_stiffness_n_per_m
 command by up to F_z / stiffness, softly, as on a real device; under a sustained force the surgeon
 yields, its intent drifting the way it is pushed (``guidance_rate_per_s``), except after it saw a
 grasp end too high: then it holds its hand against the force until that grasp takes. ``exemplar`` presets the paper's single
-slow, careful demonstration. The interface is LeRobot's ``Teleoperator`` (``get_action``,
-``send_feedback``), so a real input device can take its place.
+slow, careful demonstration. It is a LeRobot ``Teleoperator`` that collection drives through the
+operator protocol of ``lerobot_fls.operators``, so a real input device can take its place.
 """
 
 from __future__ import annotations
 
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -33,10 +31,10 @@ from lerobot.teleoperators.teleoperator import Teleoperator
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
 from lerobot_fls.haptics import DEVICE_MAX_FORCE_N, HAND_STIFFNESS_N_PER_M
 from lerobot_fls.layout import ARMS
+from lerobot_fls.operators import FEEDBACK_NAMES, DemonstrationStatus, private_calibration_dir
 from lerobot_fls.oracle import OracleParams, carry_tip_m, grasp_tip_m, lug_facing_port, retract_tip_m
 from lerobot_fls.recording import U_NAMES
 
-FEEDBACK_NAMES = ("left_force_z_n", "right_force_z_n")
 TREMOR_SMOOTHING = 0.5  # weight of the new sample in the tremor's low-pass filter, per 0.1 s step
 MAX_NUDGE_M = 0.003  # largest lateral correction the surgeon makes after one look
 MAX_GRIP_HEIGHT_FRACTION = 0.8  # jaw tips higher up the ring than this (of its height) make a grasp that slips
@@ -81,7 +79,7 @@ class SimulatedSurgeonConfig(TeleoperatorConfig):
 
     def __post_init__(self) -> None:
         if self.calibration_dir is None:  # nothing to calibrate: keep LeRobot's base class out of $HOME
-            self.calibration_dir = Path(tempfile.gettempdir()) / "lerobot_fls" / "calibration"
+            self.calibration_dir = private_calibration_dir()
         positive = ("speed_m_s", "aim_pause_s", "hand_stiffness_n_per_m", "device_time_constant_s", "max_force_n")
         for name in positive:
             if not getattr(self, name) > 0:
@@ -107,16 +105,17 @@ class Intent(NamedTuple):
 
 
 class SimulatedSurgeon(Teleoperator):
-    """Drives a ``PegTransferEnv`` through two simulated haptic devices. Call ``reset()`` after each
-    ``env.reset()``, then alternate ``get_action()``, ``env.step(...)``, ``send_feedback(...)``."""
+    """Drives a ``PegTransferEnv`` through two simulated haptic devices (the operator protocol of
+    ``lerobot_fls.operators``: ``start_demonstration`` after each ``env.reset``, then ``get_action``,
+    ``env.step``, ``send_feedback`` and ``demonstration_status`` every step)."""
 
     config_class = SimulatedSurgeonConfig
     name = "fls_simulated_surgeon"
 
-    def __init__(self, config: SimulatedSurgeonConfig, env: PegTransferEnv) -> None:
+    def __init__(self, config: SimulatedSurgeonConfig) -> None:
         super().__init__(config)
         self.config = config
-        self.env = env
+        self.env: PegTransferEnv | None = None
         self.rng = np.random.default_rng(config.seed)
         # Like the paper's expert, it aims at the top of the object: 1 mm above the oracle's grasp point.
         self.geometry = replace(OracleParams(), tip_from_lug_up_m=OracleParams().tip_from_lug_up_m + 0.001)
@@ -153,8 +152,8 @@ class SimulatedSurgeon(Teleoperator):
         self._connected = False
 
     def get_action(self) -> dict[str, float]:
-        """The command u (8,) as a dict keyed by ``U_NAMES``: device positions (m) and jaw states."""
-        return dict(zip(U_NAMES, self.action_array().tolist(), strict=True))
+        """Advance one control step; the command u keyed by ``U_NAMES``: device positions (m), jaw states."""
+        return dict(zip(U_NAMES, self._step_devices().tolist(), strict=True))
 
     def send_feedback(self, feedback: dict[str, float]) -> None:
         """Forces on the devices along z (N), keyed by ``FEEDBACK_NAMES``; saturated at the device limit."""
@@ -163,12 +162,12 @@ class SimulatedSurgeon(Teleoperator):
             raise ValueError(f"feedback force must be finite, got {force.tolist()}")
         self.force_z_n = np.clip(force, -self.config.max_force_n, self.config.max_force_n)
 
-    # --- episodes -------------------------------------------------------------------------------
-    def reset(self, seed: int | None = None) -> None:
-        """Start a new demonstration from the env's state right after its reset; ``seed`` restarts the
+    # --- demonstrations ---------------------------------------------------------------------------
+    def start_demonstration(self, env: PegTransferEnv, seed: int) -> None:
+        """Start a new demonstration from ``env``'s state right after its reset; ``seed`` restarts the
         surgeon's randomness (one seed per demonstration makes each replayable on its own)."""
-        if seed is not None:
-            self.rng = np.random.default_rng(seed)
+        self.env = env
+        self.rng = np.random.default_rng(seed)
         cfg = self.config
         self.speed_m_s = cfg.speed_m_s * self.rng.uniform(1 - cfg.speed_spread, 1 + cfg.speed_spread)
         self.carry_height_m = cfg.carry_height_m + self.rng.uniform(-1, 1) * cfg.carry_height_spread_m
@@ -183,7 +182,11 @@ class SimulatedSurgeon(Teleoperator):
         self.done = False
         self._plan = self._transfer()
 
-    def action_array(self) -> np.ndarray:
+    def demonstration_status(self) -> DemonstrationStatus:
+        """Done when its plan has run out; failed when it saw a grasp or the ring get lost for good."""
+        return DemonstrationStatus(self.done, self.failed, {"grasp_attempts": dict(self.grasp_attempts)})
+
+    def _step_devices(self) -> np.ndarray:
         """Advance one control step and return u (8,) float32."""
         if not self.done:
             try:
