@@ -1,8 +1,9 @@
 """Throughput of lerobot_fls/PegTransfer-v0 on one core: env steps/s with the endoscope image on,
-mj_step time, port-IK time per call, render time per frame. Target: >= 150 env steps/s.
+mj_step time, port-IK time per call, render time per frame. Target: >= 300 env steps/s.
 
-Runs the scripted oracle (the realistic load: contacts, grasps, IK motion) for a few episodes.
-Reference: gym-aloha's AlohaInsertion-v0 (480x640 camera) ran 3.5 steps/s on a machine of this kind.
+Runs the scripted oracle (the realistic load: contacts, grasps, IK motion) for a few episodes. The
+reference, measured in the same run, is what one step's parts cost alone (the physics substeps, two IK
+calls and one endoscope render): the rest is the env's own overhead.
 
     MUJOCO_GL=egl python benchmarks/env_throughput.py [--episodes 6]
 """
@@ -20,8 +21,7 @@ from lerobot_fls import MAX_EPISODE_STEPS
 from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.oracle import ScriptedOracle
 
-TARGET_STEPS_PER_S = 150.0
-ALOHA_INSERTION_STEPS_PER_S = 3.5
+TARGET_STEPS_PER_S = 300.0
 
 
 def main() -> None:
@@ -68,8 +68,9 @@ def main() -> None:
 
     print(f"env steps/s (endoscope {env.image_size[0]}x{env.image_size[1]} on, oracle): {env_rate:.1f}"
           f"  (target {TARGET_STEPS_PER_S:.0f}: {'met' if env_rate >= TARGET_STEPS_PER_S else 'NOT met'})")
-    print(f"  x{env_rate / ALOHA_INSERTION_STEPS_PER_S:.0f} gym-aloha AlohaInsertion-v0's "
-          f"{ALOHA_INSERTION_STEPS_PER_S} steps/s (reference measured on a machine of this kind)")
+    parts_ms = mj_step_us * env.n_substeps / 1e3 + 2 * ik_ms + render_ms
+    print(f"  one step {1e3 / env_rate:.2f} ms against {parts_ms:.2f} ms for its parts alone "
+          f"(x{1e3 / env_rate / parts_ms:.2f}: the rest is the env's own work)")
     print(f"mj_step: {mj_step_us:.1f} us  ({env.n_substeps} per env step = {mj_step_us * env.n_substeps / 1e3:.2f} ms)")
     print(f"port IK per call (one arm, 10 Hz-sized move): {ik_ms:.3f} ms")
     print(f"endoscope render per frame: {render_ms:.2f} ms")
