@@ -17,6 +17,7 @@ from lerobot.teleoperators.config import TeleoperatorConfig
 from lerobot.utils.import_utils import register_third_party_plugins
 
 from lerobot_fls.collect import (
+    COLLECTION_MAX_ATTEMPTS,
     MODES,
     SIDECAR,
     CollectionError,
@@ -121,7 +122,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                                                 repo_id=f"local/fls_peg_transfer_{mode}",
                                                 episodes_per_peg=args.episodes_per_peg, seed=args.seed,
                                                 keep_failures=False, resume=collection_started(root),
-                                                operator=DEFAULT_OPERATOR))
+                                                max_attempts=COLLECTION_MAX_ATTEMPTS, operator=DEFAULT_OPERATOR))
         if status:
             return status
 
@@ -178,7 +179,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
     try:
         report = collect(args.mode, constraint_set, args.root, args.repo_id, episodes_per_peg=args.episodes_per_peg,
                          seed=args.seed, keep_failures=args.keep_failures, resume=args.resume,
-                         operator=_operator_config(args.operator))
+                         max_attempts=args.max_attempts, operator=_operator_config(args.operator))
     except OSError as error:  # disk full, read-only folder, ...: what is journaled stays
         raise FLSError(f"{error}; every finished demonstration is kept in {journal_path(args.root)}: "
                        "fix the cause and rerun the same command with --resume") from error
@@ -350,6 +351,9 @@ def main(argv: list[str] | None = None) -> int:
     collect_cmd.add_argument("--episodes-per-peg", type=int, default=4)
     collect_cmd.add_argument("--seed", type=int, default=0)
     collect_cmd.add_argument("--keep-failures", action="store_true", help="also store failed demonstrations")
+    collect_cmd.add_argument("--max-attempts", type=int, default=COLLECTION_MAX_ATTEMPTS,
+                             help="attempts per demonstration slot; a source peg still short after them makes "
+                                  "the command exit 1 (the dataset keeps what was collected)")
     collect_cmd.add_argument("--operator", default=DEFAULT_OPERATOR,
                              help="registered LeRobot Teleoperator type that demonstrates, with its default config "
                                   "(fls_simulated_surgeon, fls_scripted_oracle, or a device following "

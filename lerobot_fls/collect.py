@@ -56,6 +56,7 @@ K_P_N_PER_M = 300.0  # feedback gain: twice the hand's stiffness, so a violation
 # forceps took it, so the left's grasp height varies by a few mm from the exemplar's.
 MARGIN_M = 0.002
 MAX_EPISODE_STEPS = 900  # 90 s: a demonstration that takes longer counts as failed
+COLLECTION_MAX_ATTEMPTS = 3  # attempts per demonstration slot (the protocol of the committed datasets)
 EXTRA_FEATURES = {
     "phase": {"dtype": "int64", "shape": (1,), "names": None},
     "z_bounds": {"dtype": "float32", "shape": (4,),
@@ -309,7 +310,8 @@ def collection_started(root: str | Path) -> bool:
 
 
 def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: str, episodes_per_peg: int = 4,
-            seed: int = 0, keep_failures: bool = False, resume: bool = False, max_attempts: int = 3,
+            seed: int = 0, keep_failures: bool = False, resume: bool = False,
+            max_attempts: int = COLLECTION_MAX_ATTEMPTS,
             progress: bool = True, depth_bias_std_m: float | None = None,
             operator: TeleoperatorConfig | None = None) -> CollectionReport:
     """Collect ``episodes_per_peg`` successful demonstrations per source peg into a LeRobotDataset.
@@ -331,6 +333,8 @@ def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: st
         raise CollectionError(f"episodes_per_peg must be >= 1, got {episodes_per_peg}")
     if seed < 0:
         raise CollectionError(f"seed must be >= 0, got {seed}")
+    if max_attempts < 1:
+        raise CollectionError(f"max_attempts must be >= 1, got {max_attempts}")
     _check_feasible(constraints)
     root = Path(root)
     features = dataset_features((128, 96), EXTRA_FEATURES)

@@ -107,6 +107,18 @@ def test_fls_commands_say_what_a_lerobot_dataset_edit_left_behind(tmp_path, exem
     assert "lerobot-edit-dataset" in capsys.readouterr().err
 
 
+def test_a_source_peg_left_short_exits_1_naming_it_and_keeps_what_was_collected(tmp_path, exemplar, capsys):
+    from lerobot_fls.cli import main
+
+    path, _, _ = exemplar
+    root = tmp_path / "short"
+    # With one attempt per slot, seed 3's demonstration from source peg 0 fails.
+    assert main(["collect", "--mode", "normal", "--constraints", str(path), "--root", str(root), "--repo-id",
+                 "local/short", "--episodes-per-peg", "1", "--seed", "3", "--max-attempts", "1"]) == 1
+    assert "source peg(s) {'0': 1}" in capsys.readouterr().err
+    assert LeRobotDataset("local/short", root=root, video_backend=VIDEO_BACKEND).num_episodes == 2
+
+
 @pytest.mark.parametrize("broken", ["missing", "empty", "no_data"])
 def test_push_dry_run_and_stats_refuse_a_root_without_a_readable_dataset(tmp_path, exemplar, capsys, broken):
     from lerobot_fls.cli import main
