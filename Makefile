@@ -31,6 +31,8 @@ $(STAMP): $(VENV)/bin/python $(PYPROJECTS)
 	touch $@
 
 test: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 	$(RUN_ENV) $(VENV)/bin/python -m pytest -q
 
 demo: setup

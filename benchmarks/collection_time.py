@@ -23,15 +23,21 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         constraints, u = run_exemplar(Path(tmp) / "constraints.json", seed=args.seed)
-        print(f"exemplar ({len(u)} frames, {len(constraints.phases)} phases): {time.perf_counter() - start:.1f} s")
+        print(
+            f"exemplar ({len(u)} frames, {len(constraints.phases)} phases): {time.perf_counter() - start:.1f} s"
+        )
         for mode in MODES:
-            report = collect(mode, constraints, Path(tmp) / mode, f"local/{mode}", seed=args.seed, progress=False)
+            report = collect(
+                mode, constraints, Path(tmp) / mode, f"local/{mode}", seed=args.seed, progress=False
+            )
             frames = sum(e["frames"] for e in report.episodes)
             failures = sum(report.failures_per_peg.values())
             verdict = "met" if report.seconds <= TARGET_S else "NOT met"
-            print(f"{mode}: {report.kept} demonstrations ({frames} frames, {failures} failed attempts) in "
-                  f"{report.seconds:.1f} s = {report.seconds / TARGET_S:.2f} x the {TARGET_S:.0f} s target ({verdict}); "
-                  f"{frames / report.seconds:.0f} recorded frames/s")
+            print(
+                f"{mode}: {report.kept} demonstrations ({frames} frames, {failures} failed attempts) in "
+                f"{report.seconds:.1f} s = {report.seconds / TARGET_S:.2f} x the {TARGET_S:.0f} s target ({verdict}); "
+                f"{frames / report.seconds:.0f} recorded frames/s"
+            )
 
 
 if __name__ == "__main__":

@@ -66,12 +66,18 @@ def main() -> None:
     render_ms = (time.perf_counter() - start) / frames * 1e3
     env.close()
 
-    print(f"env steps/s (endoscope {env.image_size[0]}x{env.image_size[1]} on, oracle): {env_rate:.1f}"
-          f"  (target {TARGET_STEPS_PER_S:.0f}: {'met' if env_rate >= TARGET_STEPS_PER_S else 'NOT met'})")
+    print(
+        f"env steps/s (endoscope {env.image_size[0]}x{env.image_size[1]} on, oracle): {env_rate:.1f}"
+        f"  (target {TARGET_STEPS_PER_S:.0f}: {'met' if env_rate >= TARGET_STEPS_PER_S else 'NOT met'})"
+    )
     parts_ms = mj_step_us * env.n_substeps / 1e3 + 2 * ik_ms + render_ms
-    print(f"  one step {1e3 / env_rate:.2f} ms against {parts_ms:.2f} ms for its parts alone "
-          f"(x{1e3 / env_rate / parts_ms:.2f}: the rest is the env's own work)")
-    print(f"mj_step: {mj_step_us:.1f} us  ({env.n_substeps} per env step = {mj_step_us * env.n_substeps / 1e3:.2f} ms)")
+    print(
+        f"  one step {1e3 / env_rate:.2f} ms against {parts_ms:.2f} ms for its parts alone "
+        f"(x{1e3 / env_rate / parts_ms:.2f}: the rest is the env's own work)"
+    )
+    print(
+        f"mj_step: {mj_step_us:.1f} us  ({env.n_substeps} per env step = {mj_step_us * env.n_substeps / 1e3:.2f} ms)"
+    )
     print(f"port IK per call (one arm, 10 Hz-sized move): {ik_ms:.3f} ms")
     print(f"endoscope render per frame: {render_ms:.2f} ms")
 

@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-
 from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.policies.factory import make_policy, make_policy_config, make_pre_post_processors
@@ -65,15 +64,18 @@ def training_samples_per_s(policy, batches: list[dict], updates: int) -> float:
     return samples / elapsed
 
 
-def measure(policy_type: str, root: Path, repo_id: str, env: PegTransferEnv, steps: int, updates: int,
-            batch_size: int) -> dict:
+def measure(
+    policy_type: str, root: Path, repo_id: str, env: PegTransferEnv, steps: int, updates: int, batch_size: int
+) -> dict:
     meta = LeRobotDatasetMetadata(repo_id, root=root)
     cfg = make_policy_config(policy_type, device="cpu", push_to_hub=False, **POLICY_OVERRIDES[policy_type])
     preprocessor, postprocessor = make_pre_post_processors(cfg, dataset_stats=meta.stats)
-    dataset = LeRobotDataset(repo_id, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta),
-                             video_backend=VIDEO_BACKEND)
-    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True,
-                                         generator=torch.Generator().manual_seed(0))
+    dataset = LeRobotDataset(
+        repo_id, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta), video_backend=VIDEO_BACKEND
+    )
+    loader = torch.utils.data.DataLoader(
+        dataset, batch_size=batch_size, shuffle=True, generator=torch.Generator().manual_seed(0)
+    )
     batches = [preprocessor(batch) for batch, _ in zip(loader, range(4), strict=False)]
     stages = RNNPB_STAGES if policy_type == "rnnpb" else {"": {}}
     samples_per_s = {}
@@ -89,7 +91,9 @@ def measure(policy_type: str, root: Path, repo_id: str, env: PegTransferEnv, ste
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dataset-root", type=Path, help="a LeRobotDataset of the FLS env (default: record one)")
+    parser.add_argument(
+        "--dataset-root", type=Path, help="a LeRobotDataset of the FLS env (default: record one)"
+    )
     parser.add_argument("--repo-id", default="local/fls_benchmark")
     parser.add_argument("--steps", type=int, default=200, help="timed select_action calls per policy")
     parser.add_argument("--updates", type=int, default=20, help="timed training updates per policy")
@@ -103,21 +107,29 @@ def main() -> None:
             root = Path(tmp) / "oracle"
             record_oracle_dataset(root, args.repo_id, episodes=3)
         env = PegTransferEnv()
-        results = {name: measure(name, root, args.repo_id, env, args.steps, args.updates, args.batch_size)
-                   for name in POLICY_OVERRIDES}
+        results = {
+            name: measure(name, root, args.repo_id, env, args.steps, args.updates, args.batch_size)
+            for name in POLICY_OVERRIDES
+        }
         env.close()
 
     print(f"{'policy':8s} {'params':>10s} {'select_action median':>21s} {'p90':>8s}   train samples/s")
     for name, r in results.items():
-        rates = ", ".join(f"{stage + ' ' if stage else ''}{rate:.1f}" for stage, rate in r["samples_per_s"].items())
-        print(f"{name:8s} {r['params']:10d} {np.median(r['latency_ms']):18.2f} ms "
-              f"{np.percentile(r['latency_ms'], 90):5.2f} ms   {rates}")
+        rates = ", ".join(
+            f"{stage + ' ' if stage else ''}{rate:.1f}" for stage, rate in r["samples_per_s"].items()
+        )
+        print(
+            f"{name:8s} {r['params']:10d} {np.median(r['latency_ms']):18.2f} ms "
+            f"{np.percentile(r['latency_ms'], 90):5.2f} ms   {rates}"
+        )
     rnnpb_ms = float(np.median(results["rnnpb"]["latency_ms"]))
     speedup = float(np.median(results["act"]["latency_ms"])) / rnnpb_ms
-    print(f"RNNPB select_action: {rnnpb_ms:.2f} ms (target <= {TARGET_RNNPB_MS:.0f} ms: "
-          f"{'met' if rnnpb_ms <= TARGET_RNNPB_MS else 'NOT met'}); "
-          f"{speedup:.1f}x faster than ACT (target >= {TARGET_SPEEDUP:.0f}x: "
-          f"{'met' if speedup >= TARGET_SPEEDUP else 'NOT met'})")
+    print(
+        f"RNNPB select_action: {rnnpb_ms:.2f} ms (target <= {TARGET_RNNPB_MS:.0f} ms: "
+        f"{'met' if rnnpb_ms <= TARGET_RNNPB_MS else 'NOT met'}); "
+        f"{speedup:.1f}x faster than ACT (target >= {TARGET_SPEEDUP:.0f}x: "
+        f"{'met' if speedup >= TARGET_SPEEDUP else 'NOT met'})"
+    )
 
 
 if __name__ == "__main__":

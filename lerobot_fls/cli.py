@@ -11,10 +11,9 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
-
 from lerobot.teleoperators.config import TeleoperatorConfig
 from lerobot.utils.import_utils import register_third_party_plugins
+from tqdm import tqdm
 
 from lerobot_fls.collect import (
     COLLECTION_MAX_ATTEMPTS,
@@ -27,7 +26,9 @@ from lerobot_fls.collect import (
     run_exemplar,
 )
 from lerobot_fls.constraints import ConstraintSet
-from lerobot_fls.dataset_card import LICENSE as CARD_LICENSE, TAGS as CARD_TAGS, build_card, card_kwargs
+from lerobot_fls.dataset_card import LICENSE as CARD_LICENSE
+from lerobot_fls.dataset_card import TAGS as CARD_TAGS
+from lerobot_fls.dataset_card import build_card, card_kwargs
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
 from lerobot_fls.errors import FLSError
 from lerobot_fls.evaluation import evaluate_policy, stage_table
@@ -38,7 +39,6 @@ from lerobot_fls.recording import load_u_trajectories, open_dataset
 from lerobot_fls.shield import SHIELD_MODES
 from lerobot_fls.video import write_mp4
 from lerobot_fls.zstats import trajectories_sigma_ave_mm2
-
 
 PAPER_SPEC = "results/paper/experiment.toml"
 """The paper experiment's spec, relative to the repository root (``fls experiment --spec`` default)."""
@@ -53,8 +53,10 @@ def _run_oracle(episodes: int, seed: int, record: bool) -> list[EpisodeResult]:
     env = PegTransferEnv()
     n_pegs = len(env.layout.source_pegs_m)
     try:
-        return [run_oracle_episode(env, seed + i, source_peg=i % n_pegs, record=record)
-                for i in tqdm(range(episodes), desc="oracle episodes", unit="ep")]
+        return [
+            run_oracle_episode(env, seed + i, source_peg=i % n_pegs, record=record)
+            for i in tqdm(range(episodes), desc="oracle episodes", unit="ep")
+        ]
     finally:
         env.close()
 
@@ -76,10 +78,14 @@ def _summary(results: list[EpisodeResult]) -> dict:
 def _print_summary(summary: dict) -> None:
     for peg, rate in summary["success_rate_per_source_peg"].items():
         print(f"source peg {peg}: success {rate:.1%}")
-    print(f"overall: success {summary['success_rate']:.1%} over {summary['episodes']} episodes, "
-          f"{summary['mean_steps']:.0f} steps on average")
-    print(f"max tip tracking error {summary['max_tip_error_m'] * 1e3:.2f} mm, "
-          f"max port error {summary['max_port_error_m'] * 1e3:.2f} mm")
+    print(
+        f"overall: success {summary['success_rate']:.1%} over {summary['episodes']} episodes, "
+        f"{summary['mean_steps']:.0f} steps on average"
+    )
+    print(
+        f"max tip tracking error {summary['max_tip_error_m'] * 1e3:.2f} mm, "
+        f"max port error {summary['max_port_error_m'] * 1e3:.2f} mm"
+    )
 
 
 def cmd_oracle(args: argparse.Namespace) -> int:
@@ -110,19 +116,33 @@ def cmd_demo(args: argparse.Namespace) -> int:
         fresh = Path(scratch) / constraints_path.name
         cmd_exemplar(argparse.Namespace(out=fresh, seed=args.seed, source_peg=0))
         if constraints_path.exists() and constraints_path.read_bytes() != fresh.read_bytes():
-            raise FLSError(f"{constraints_path} differs from the constraints this demo makes (an earlier run with "
-                           "other settings, or an edited file): move it away or choose another --out")
+            raise FLSError(
+                f"{constraints_path} differs from the constraints this demo makes (an earlier run with "
+                "other settings, or an edited file): move it away or choose another --out"
+            )
         for made in (fresh, fresh.with_suffix(".png")):
             made.replace(out / made.name)
 
     print(f"== 3. constrained and normal collection (3 source pegs x {args.episodes_per_peg} trials each)")
     roots = {mode: out / "datasets" / mode for mode in MODES}
-    for mode, root in roots.items():  # a finished dataset of an earlier run is kept; an interrupted one resumed
-        status = cmd_collect(argparse.Namespace(mode=mode, constraints=constraints_path, root=root,
-                                                repo_id=f"local/fls_peg_transfer_{mode}",
-                                                episodes_per_peg=args.episodes_per_peg, seed=args.seed,
-                                                keep_failures=False, resume=collection_started(root),
-                                                max_attempts=COLLECTION_MAX_ATTEMPTS, operator=DEFAULT_OPERATOR))
+    for (
+        mode,
+        root,
+    ) in roots.items():  # a finished dataset of an earlier run is kept; an interrupted one resumed
+        status = cmd_collect(
+            argparse.Namespace(
+                mode=mode,
+                constraints=constraints_path,
+                root=root,
+                repo_id=f"local/fls_peg_transfer_{mode}",
+                episodes_per_peg=args.episodes_per_peg,
+                seed=args.seed,
+                keep_failures=False,
+                resume=collection_started(root),
+                max_attempts=COLLECTION_MAX_ATTEMPTS,
+                operator=DEFAULT_OPERATOR,
+            )
+        )
         if status:
             return status
 
@@ -130,10 +150,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     stats_path = out / "sigma_ave.json"
     cmd_stats(argparse.Namespace(root=[str(roots[mode]) for mode in MODES], json=stats_path))
     rows = json.loads(stats_path.read_text())
-    _write_sigma_table(out / "sigma_ave.md", {mode: rows[str(roots[mode])]["sigma_ave_mm2"] for mode in MODES})
+    _write_sigma_table(
+        out / "sigma_ave.md", {mode: rows[str(roots[mode])]["sigma_ave_mm2"] for mode in MODES}
+    )
     for suffix in (".png", ".pdf"):
-        cmd_plot(argparse.Namespace(constrained=roots["constrained"], normal=roots["normal"],
-                                    out=out / f"z_trajectories{suffix}"))
+        cmd_plot(
+            argparse.Namespace(
+                constrained=roots["constrained"], normal=roots["normal"], out=out / f"z_trajectories{suffix}"
+            )
+        )
     print(f"== done: results under {out}")
     return 0
 
@@ -150,11 +175,15 @@ def _write_sigma_table(path: Path, sigma_by_mode: dict[str, dict[str, float]]) -
 
 def cmd_exemplar(args: argparse.Namespace) -> int:
     constraint_set, u = run_exemplar(args.out, seed=args.seed, source_peg=args.source_peg)
-    print(f"exemplar: {len(u)} frames ({len(u) * CONTROL_PERIOD_S:.1f} s), {len(constraint_set.phases)} phases")
+    print(
+        f"exemplar: {len(u)} frames ({len(u) * CONTROL_PERIOD_S:.1f} s), {len(constraint_set.phases)} phases"
+    )
     for phase in constraint_set.phases:
         (l_lo, l_hi), (r_lo, r_hi) = phase.z_bounds_m * 1e3
-        print(f"  {phase.index} {phase.name:18s} frames {phase.start_frame:4d}-{phase.end_frame:4d} "
-              f"ends {phase.trigger:17s} z left [{l_lo:5.1f}, {l_hi:5.1f}] right [{r_lo:5.1f}, {r_hi:5.1f}] mm")
+        print(
+            f"  {phase.index} {phase.name:18s} frames {phase.start_frame:4d}-{phase.end_frame:4d} "
+            f"ends {phase.trigger:17s} z left [{l_lo:5.1f}, {l_hi:5.1f}] right [{r_lo:5.1f}, {r_hi:5.1f}] mm"
+        )
     print(f"wrote {args.out} and {Path(args.out).with_suffix('.png')}")
     return 0
 
@@ -177,23 +206,41 @@ def cmd_collect(args: argparse.Namespace) -> int:
     """Exit status 1 when a demonstration slot ended without a success after its attempts."""
     constraint_set = ConstraintSet.load(args.constraints)
     try:
-        report = collect(args.mode, constraint_set, args.root, args.repo_id, episodes_per_peg=args.episodes_per_peg,
-                         seed=args.seed, keep_failures=args.keep_failures, resume=args.resume,
-                         max_attempts=args.max_attempts, operator=_operator_config(args.operator))
+        report = collect(
+            args.mode,
+            constraint_set,
+            args.root,
+            args.repo_id,
+            episodes_per_peg=args.episodes_per_peg,
+            seed=args.seed,
+            keep_failures=args.keep_failures,
+            resume=args.resume,
+            max_attempts=args.max_attempts,
+            operator=_operator_config(args.operator),
+        )
     except OSError as error:  # disk full, read-only folder, ...: what is journaled stays
-        raise FLSError(f"{error}; every finished demonstration is kept in {journal_path(args.root)}: "
-                       "fix the cause and rerun the same command with --resume") from error
+        raise FLSError(
+            f"{error}; every finished demonstration is kept in {journal_path(args.root)}: "
+            "fix the cause and rerun the same command with --resume"
+        ) from error
     if report.already_complete:
-        print(f"{args.mode}: {args.root} already holds this collection ({report.kept} demonstrations); nothing to do")
+        print(
+            f"{args.mode}: {args.root} already holds this collection ({report.kept} demonstrations); nothing to do"
+        )
         return 0
     failures = sum(report.failures_per_peg.values())
-    print(f"{args.mode}: kept {report.kept} demonstrations in {report.seconds:.1f} s; "
-          f"{failures} failed attempts (per source peg {report.failures_per_peg})")
+    print(
+        f"{args.mode}: kept {report.kept} demonstrations in {report.seconds:.1f} s; "
+        f"{failures} failed attempts (per source peg {report.failures_per_peg})"
+    )
     print(f"wrote {args.root}")
     missing = {peg: n for peg, n in report.missing_per_peg.items() if n}
     if missing:
-        print(f"fls collect: error: source peg(s) {missing} (peg: count) have fewer demonstrations than the "
-              f"protocol's {args.episodes_per_peg}: every attempt allowed failed", file=sys.stderr)
+        print(
+            f"fls collect: error: source peg(s) {missing} (peg: count) have fewer demonstrations than the "
+            f"protocol's {args.episodes_per_peg}: every attempt allowed failed",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -204,12 +251,17 @@ def _demonstrations(root: str | Path) -> list[np.ndarray]:
     try:
         episodes = read_sidecar(Path(root))["episodes"]
     except CollectionError:
-        print(f"note: {root} has no {SIDECAR} (not made by fls collect, or dropped by a LeRobot dataset edit): "
-              "every episode is counted, successful or not", file=sys.stderr)
+        print(
+            f"note: {root} has no {SIDECAR} (not made by fls collect, or dropped by a LeRobot dataset edit): "
+            "every episode is counted, successful or not",
+            file=sys.stderr,
+        )
         return trajectories
     if len(episodes) != len(trajectories):
-        raise CollectionError(f"{root}: {SIDECAR} describes {len(episodes)} episodes, the dataset holds "
-                              f"{len(trajectories)} (edited after collection?)")
+        raise CollectionError(
+            f"{root}: {SIDECAR} describes {len(episodes)} episodes, the dataset holds "
+            f"{len(trajectories)} (edited after collection?)"
+        )
     failed = [e["episode_index"] for e in episodes if not e["success"]]
     if failed:
         print(f"note: {root}: failed episodes {failed} left out", file=sys.stderr)
@@ -244,8 +296,11 @@ def cmd_push(args: argparse.Namespace) -> int:
     sidecar = read_sidecar(root)
     meta = dataset.meta
     card = build_card(meta, args.repo_id, sidecar)
-    files = sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()
-                   and not p.relative_to(root).as_posix().startswith(PUSH_IGNORED_PREFIXES))
+    files = sorted(
+        p.relative_to(root).as_posix()
+        for p in root.rglob("*")
+        if p.is_file() and not p.relative_to(root).as_posix().startswith(PUSH_IGNORED_PREFIXES)
+    )
     if args.dry_run:
         print(f"would upload {len(files)} files from {root} to {args.repo_id}:")
         for name in files:
@@ -254,18 +309,25 @@ def cmd_push(args: argparse.Namespace) -> int:
         print(card.content)
         return 0
     (root / "README.md").write_text(card.content)  # the folder's card is the one the hub keeps
-    dataset.push_to_hub(private=args.private, tags=CARD_TAGS, license=CARD_LICENSE,
-                        **card_kwargs(meta, args.repo_id, sidecar))
+    dataset.push_to_hub(
+        private=args.private, tags=CARD_TAGS, license=CARD_LICENSE, **card_kwargs(meta, args.repo_id, sidecar)
+    )
     print(f"pushed {len(files)} files and the dataset card to {args.repo_id}")
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    report = evaluate_policy(args.policy_path, args.out, episodes_per_peg=args.episodes_per_peg, seed=args.seed,
-                             batch_size=args.batch_size, device=args.device, episode_length=args.episode_length,
-                             torch_threads=args.torch_threads,
-                             shield=None if args.shield_constraints is None else (args.shield_constraints,
-                                                                                  args.shield_mode))
+    report = evaluate_policy(
+        args.policy_path,
+        args.out,
+        episodes_per_peg=args.episodes_per_peg,
+        seed=args.seed,
+        batch_size=args.batch_size,
+        device=args.device,
+        episode_length=args.episode_length,
+        torch_threads=args.torch_threads,
+        shield=None if args.shield_constraints is None else (args.shield_constraints, args.shield_mode),
+    )
     print(stage_table(report), end="")
     print(f"wrote {Path(args.out) / 'evaluation.json'} and {Path(args.out) / 'evaluation.md'}")
     return 0
@@ -327,23 +389,33 @@ def cmd_experiment_report(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="fls", description="FLS peg transfer in simulation")
     sub = parser.add_subparsers(dest="command", required=True)
-    oracle = sub.add_parser("oracle", help="run the scripted expert and print its success rate per source peg")
+    oracle = sub.add_parser(
+        "oracle", help="run the scripted expert and print its success rate per source peg"
+    )
     oracle.add_argument("--episodes", type=int, default=30)
     oracle.add_argument("--seed", type=int, default=0)
     oracle.add_argument("--json", help="also write the summary to this JSON file")
     oracle.set_defaults(func=cmd_oracle)
-    demo = sub.add_parser("demo", help="the whole pipeline with its default configuration, results under --out")
+    demo = sub.add_parser(
+        "demo", help="the whole pipeline with its default configuration, results under --out"
+    )
     demo.add_argument("--out", default="outputs/demo")
     demo.add_argument("--episodes", type=int, default=3)
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--episodes-per-peg", type=int, default=4, help="collection trials per source peg")
     demo.set_defaults(func=cmd_demo)
-    exemplar = sub.add_parser("exemplar", help="one slow, careful demonstration -> phases -> constraints file + figure")
-    exemplar.add_argument("--out", required=True, help="constraints JSON to write (the figure goes beside it, .png)")
+    exemplar = sub.add_parser(
+        "exemplar", help="one slow, careful demonstration -> phases -> constraints file + figure"
+    )
+    exemplar.add_argument(
+        "--out", required=True, help="constraints JSON to write (the figure goes beside it, .png)"
+    )
     exemplar.add_argument("--seed", type=int, default=0)
     exemplar.add_argument("--source-peg", type=int, default=0)
     exemplar.set_defaults(func=cmd_exemplar)
-    collect_cmd = sub.add_parser("collect", help="demonstrations with (constrained) or without (normal) feedback")
+    collect_cmd = sub.add_parser(
+        "collect", help="demonstrations with (constrained) or without (normal) feedback"
+    )
     collect_cmd.add_argument("--mode", choices=MODES, required=True)
     collect_cmd.add_argument("--constraints", required=True, help="constraints file from `fls exemplar`")
     collect_cmd.add_argument("--root", required=True, help="dataset folder (must not exist, unless --resume)")
@@ -351,15 +423,25 @@ def main(argv: list[str] | None = None) -> int:
     collect_cmd.add_argument("--episodes-per-peg", type=int, default=4)
     collect_cmd.add_argument("--seed", type=int, default=0)
     collect_cmd.add_argument("--keep-failures", action="store_true", help="also store failed demonstrations")
-    collect_cmd.add_argument("--max-attempts", type=int, default=COLLECTION_MAX_ATTEMPTS,
-                             help="attempts per demonstration slot; a source peg still short after them makes "
-                                  "the command exit 1 (the dataset keeps what was collected)")
-    collect_cmd.add_argument("--operator", default=DEFAULT_OPERATOR,
-                             help="registered LeRobot Teleoperator type that demonstrates, with its default config "
-                                  "(fls_simulated_surgeon, fls_scripted_oracle, or a device following "
-                                  "lerobot_fls.operators)")
-    collect_cmd.add_argument("--resume", action="store_true",
-                             help="continue the interrupted collection at --root (with the same arguments)")
+    collect_cmd.add_argument(
+        "--max-attempts",
+        type=int,
+        default=COLLECTION_MAX_ATTEMPTS,
+        help="attempts per demonstration slot; a source peg still short after them makes "
+        "the command exit 1 (the dataset keeps what was collected)",
+    )
+    collect_cmd.add_argument(
+        "--operator",
+        default=DEFAULT_OPERATOR,
+        help="registered LeRobot Teleoperator type that demonstrates, with its default config "
+        "(fls_simulated_surgeon, fls_scripted_oracle, or a device following "
+        "lerobot_fls.operators)",
+    )
+    collect_cmd.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the interrupted collection at --root (with the same arguments)",
+    )
     collect_cmd.set_defaults(func=cmd_collect)
     stats = sub.add_parser("stats", help="sigma_ave per arm (mm^2) of collected datasets")
     stats.add_argument("--root", action="append", required=True, help="dataset folder (repeatable)")
@@ -376,47 +458,80 @@ def main(argv: list[str] | None = None) -> int:
     push.add_argument("--private", action="store_true")
     push.add_argument("--dry-run", action="store_true", help="list what would be uploaded, upload nothing")
     push.set_defaults(func=cmd_push)
-    evaluate = sub.add_parser("evaluate", help="lerobot-eval a trained policy on every source peg; stage rates")
+    evaluate = sub.add_parser(
+        "evaluate", help="lerobot-eval a trained policy on every source peg; stage rates"
+    )
     evaluate.add_argument("--policy-path", required=True, help="a checkpoints/<step>/pretrained_model folder")
-    evaluate.add_argument("--out", required=True, help="folder for evaluation.json / .md and lerobot-eval's output")
+    evaluate.add_argument(
+        "--out", required=True, help="folder for evaluation.json / .md and lerobot-eval's output"
+    )
     evaluate.add_argument("--episodes-per-peg", type=int, default=10)
     evaluate.add_argument("--seed", type=int, default=1000, help="first episode seed (the same on every peg)")
     evaluate.add_argument("--batch-size", type=int, default=10, help="envs stepped together (lerobot-eval)")
     evaluate.add_argument("--device", default="cpu")
     evaluate.add_argument("--episode-length", type=int, help="env steps per episode (default: the env's 400)")
-    evaluate.add_argument("--torch-threads", type=int, default=1,
-                          help="OMP_NUM_THREADS of each lerobot-eval: results are reproducible for a fixed count")
-    evaluate.add_argument("--shield-constraints", help="constraints file: run the policy behind a constraint shield")
-    evaluate.add_argument("--shield-mode", default="hard", choices=SHIELD_MODES,
-                          help="hard: clamp z into the phase's band; soft: the feedback law as a virtual fixture; "
-                               "none: track the safety figures only")
+    evaluate.add_argument(
+        "--torch-threads",
+        type=int,
+        default=1,
+        help="OMP_NUM_THREADS of each lerobot-eval: results are reproducible for a fixed count",
+    )
+    evaluate.add_argument(
+        "--shield-constraints", help="constraints file: run the policy behind a constraint shield"
+    )
+    evaluate.add_argument(
+        "--shield-mode",
+        default="hard",
+        choices=SHIELD_MODES,
+        help="hard: clamp z into the phase's band; soft: the feedback law as a virtual fixture; "
+        "none: track the safety figures only",
+    )
     evaluate.set_defaults(func=cmd_evaluate)
     experiment = sub.add_parser("experiment", help="the paper's experiment: train and evaluate cells, report")
     experiment_sub = experiment.add_subparsers(dest="experiment_command", required=True)
-    experiment_run = experiment_sub.add_parser("run", help="train (lerobot-train) and evaluate (lerobot-eval) every "
-                                               "cell without a result file; resumes interrupted training")
+    experiment_run = experiment_sub.add_parser(
+        "run",
+        help="train (lerobot-train) and evaluate (lerobot-eval) every "
+        "cell without a result file; resumes interrupted training",
+    )
     experiment_run.add_argument("--spec", default=PAPER_SPEC, help="experiment spec (TOML)")
     experiment_run.add_argument("--cell", action="append", help="run only this cell (repeatable)")
     experiment_run.add_argument("--outputs", help="folder for datasets and checkpoints (default: the spec's)")
     experiment_run.set_defaults(func=cmd_experiment_run)
-    experiment_sweep = experiment_sub.add_parser("sweep", help="sigma_ave Constrained vs Normal over the surgeon's "
-                                                 "depth error ([depth_sweep] of the spec); no training")
+    experiment_sweep = experiment_sub.add_parser(
+        "sweep",
+        help="sigma_ave Constrained vs Normal over the surgeon's "
+        "depth error ([depth_sweep] of the spec); no training",
+    )
     experiment_sweep.add_argument("--spec", default=PAPER_SPEC, help="experiment spec (TOML)")
     experiment_sweep.add_argument("--outputs", help="folder for the collected datasets (default: the spec's)")
     experiment_sweep.set_defaults(func=cmd_experiment_sweep)
-    experiment_latent = experiment_sub.add_parser("latent", help="the paper's latent-space figure: PCA of the LSTM "
-                                                  "states of two trained RNNPB cells during rollouts")
+    experiment_latent = experiment_sub.add_parser(
+        "latent",
+        help="the paper's latent-space figure: PCA of the LSTM "
+        "states of two trained RNNPB cells during rollouts",
+    )
     experiment_latent.add_argument("--spec", default=PAPER_SPEC, help="experiment spec (TOML)")
-    experiment_latent.add_argument("--outputs", help="folder holding the cells' checkpoints (default: the spec's)")
-    experiment_latent.add_argument("--constrained", default="rnnpb_constrained_s0", help="cell of the left panel")
+    experiment_latent.add_argument(
+        "--outputs", help="folder holding the cells' checkpoints (default: the spec's)"
+    )
+    experiment_latent.add_argument(
+        "--constrained", default="rnnpb_constrained_s0", help="cell of the left panel"
+    )
     experiment_latent.add_argument("--normal", default="rnnpb_normal_s0", help="cell of the right panel")
     experiment_latent.set_defaults(func=cmd_experiment_latent)
-    experiment_shield = experiment_sub.add_parser("shield", help="evaluate the [shield] cells behind the constraint "
-                                                  "shield in each mode; safety table and figure")
+    experiment_shield = experiment_sub.add_parser(
+        "shield",
+        help="evaluate the [shield] cells behind the constraint shield in each mode; safety table and figure",
+    )
     experiment_shield.add_argument("--spec", default=PAPER_SPEC, help="experiment spec (TOML)")
-    experiment_shield.add_argument("--outputs", help="folder holding the cells' checkpoints (default: the spec's)")
+    experiment_shield.add_argument(
+        "--outputs", help="folder holding the cells' checkpoints (default: the spec's)"
+    )
     experiment_shield.set_defaults(func=cmd_experiment_shield)
-    experiment_report = experiment_sub.add_parser("report", help="table and figures from the result files alone")
+    experiment_report = experiment_sub.add_parser(
+        "report", help="table and figures from the result files alone"
+    )
     experiment_report.add_argument("--spec", default=PAPER_SPEC, help="experiment spec (TOML)")
     experiment_report.set_defaults(func=cmd_experiment_report)
     args = parser.parse_args(argv)

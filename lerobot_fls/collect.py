@@ -41,16 +41,25 @@ from lerobot_fls.operators import FEEDBACK_NAMES, DemonstrationOperator, action_
 from lerobot_fls.phases import PhaseTracker, TransitionCondition, segment
 from lerobot_fls.plots import plot_exemplar
 from lerobot_fls.recording import IMAGE_KEY, DemonstrationWriter, dataset_features
-from lerobot_fls.task import task_string
 from lerobot_fls.surgeon import SimulatedSurgeonConfig
+from lerobot_fls.task import task_string
 
 MODES = ("constrained", "normal")
 SIDECAR = "meta/fls_collection.json"
 SIDECAR_FORMAT = "lerobot_fls.collection"
 SIDECAR_VERSION = 1
 # What the simulated surgeon's exemplar splits into under S (n_stop = 20), in order.
-EXEMPLAR_PHASE_NAMES = ("right_approach", "right_lower_grasp", "lift_carry", "left_approach", "left_lower_grasp",
-                        "right_release", "carry_to_target", "insert_release", "return")
+EXEMPLAR_PHASE_NAMES = (
+    "right_approach",
+    "right_lower_grasp",
+    "lift_carry",
+    "left_approach",
+    "left_lower_grasp",
+    "right_release",
+    "carry_to_target",
+    "insert_release",
+    "return",
+)
 K_P_N_PER_M = 300.0  # feedback gain: twice the hand's stiffness, so a violation shrinks to a third
 # Bounds widened by this on each side: where the ring hangs at the handover depends on how the right
 # forceps took it, so the left's grasp height varies by a few mm from the exemplar's.
@@ -59,8 +68,11 @@ MAX_EPISODE_STEPS = 900  # 90 s: a demonstration that takes longer counts as fai
 COLLECTION_MAX_ATTEMPTS = 3  # attempts per demonstration slot (the protocol of the committed datasets)
 EXTRA_FEATURES = {
     "phase": {"dtype": "int64", "shape": (1,), "names": None},
-    "z_bounds": {"dtype": "float32", "shape": (4,),
-                 "names": ["left_z_min_m", "left_z_max_m", "right_z_min_m", "right_z_max_m"]},
+    "z_bounds": {
+        "dtype": "float32",
+        "shape": (4,),
+        "names": ["left_z_min_m", "left_z_max_m", "right_z_min_m", "right_z_max_m"],
+    },
     "feedback_force_z": {"dtype": "float32", "shape": (2,), "names": list(FEEDBACK_NAMES)},
 }
 
@@ -95,18 +107,28 @@ class CollectionReport:
     already_complete: bool = False  # a resume found the collection finished and did nothing
 
 
-def _run_episode(env: PegTransferEnv, operator: DemonstrationOperator, seed: int, source_peg: int,
-                 constraints: ConstraintSet | None, feedback: bool, record: bool
-                 ) -> tuple[Demonstration, dict[str, np.ndarray] | None]:
+def _run_episode(
+    env: PegTransferEnv,
+    operator: DemonstrationOperator,
+    seed: int,
+    source_peg: int,
+    constraints: ConstraintSet | None,
+    feedback: bool,
+    record: bool,
+) -> tuple[Demonstration, dict[str, np.ndarray] | None]:
     """Reset the env, run the operator's demonstration to its end through the operator protocol; with
     ``record``, also the episode's frame columns (the dataset's keys, one row per step)."""
     obs, _ = env.reset(seed=seed, options={"source_peg": source_peg})
     operator.start_demonstration(env, seed)
-    tracker = PhaseTracker(constraints.collection_condition, constraints.expected_triggers) if constraints else None
+    tracker = (
+        PhaseTracker(constraints.collection_condition, constraints.expected_triggers) if constraints else None
+    )
     u_trace = [obs["agent_pos"].copy()]
     phase = tracker.update(u_trace[0]) if tracker else 0
     info = {"is_success": False}
-    columns: dict[str, list] = {key: [] for key in (IMAGE_KEY, "observation.state", "action", *EXTRA_FEATURES)}
+    columns: dict[str, list] = {
+        key: [] for key in (IMAGE_KEY, "observation.state", "action", *EXTRA_FEATURES)
+    }
     force = np.zeros(2, dtype=np.float32)  # on the devices while the next command is made (N)
     for _ in range(MAX_EPISODE_STEPS):
         action = action_to_u(operator.get_action())
@@ -124,20 +146,31 @@ def _run_episode(env: PegTransferEnv, operator: DemonstrationOperator, seed: int
             phase = tracker.update(u_trace[-1])
         if feedback:
             z = u_trace[-1][[2, 5]]
-            push = feedback_force(z, constraints.bounds_for(phase), constraints.k_p_n_per_m, DEVICE_MAX_FORCE_N)
+            push = feedback_force(
+                z, constraints.bounds_for(phase), constraints.k_p_n_per_m, DEVICE_MAX_FORCE_N
+            )
             operator.send_feedback(dict(zip(FEEDBACK_NAMES, push.tolist(), strict=True)))
             force = push.astype(np.float32)
         status = operator.demonstration_status()
         if status.done:
             break
-    demo = Demonstration(np.array(u_trace), bool(info["is_success"]) and not status.failed, dict(status.notes),
-                         tracker.unexpected_events if tracker else 0)
+    demo = Demonstration(
+        np.array(u_trace),
+        bool(info["is_success"]) and not status.failed,
+        dict(status.notes),
+        tracker.unexpected_events if tracker else 0,
+    )
     return demo, {key: np.stack(rows) for key, rows in columns.items()} if record else None
 
 
-def run_exemplar(out: str | Path, seed: int = 0, source_peg: int = 0, k_p_n_per_m: float = K_P_N_PER_M,
-                 condition: TransitionCondition | None = None, margin_m: float = MARGIN_M
-                 ) -> tuple[ConstraintSet, np.ndarray]:
+def run_exemplar(
+    out: str | Path,
+    seed: int = 0,
+    source_peg: int = 0,
+    k_p_n_per_m: float = K_P_N_PER_M,
+    condition: TransitionCondition | None = None,
+    margin_m: float = MARGIN_M,
+) -> tuple[ConstraintSet, np.ndarray]:
     """One exemplary demonstration -> constraints file at ``out`` and its phase figure beside it (.png).
 
     Returns the constraint set and the exemplar's u (T, 8). Raises ``FLSError`` if the demonstration
@@ -159,14 +192,24 @@ def run_exemplar(out: str | Path, seed: int = 0, source_peg: int = 0, k_p_n_per_
         exemplar_condition=condition,
         collection_n_stop=10,
         k_p_n_per_m=k_p_n_per_m,
-        metadata={"seed": seed, "source_peg": source_peg, "frames": int(len(demo.u)), "margin_m": margin_m,
-                  "operator": "simulated surgeon, exemplar preset",
-                  "phase_names": "lerobot_fls.collect.EXEMPLAR_PHASE_NAMES" if names else "by index"},
+        metadata={
+            "seed": seed,
+            "source_peg": source_peg,
+            "frames": int(len(demo.u)),
+            "margin_m": margin_m,
+            "operator": "simulated surgeon, exemplar preset",
+            "phase_names": "lerobot_fls.collect.EXEMPLAR_PHASE_NAMES" if names else "by index",
+        },
     )
     out = Path(out)
     constraint_set.save(out)
-    plot_exemplar(demo.u, phases, condition, out.with_suffix(".png"),
-                  phase_names=[p.name for p in constraint_set.phases])
+    plot_exemplar(
+        demo.u,
+        phases,
+        condition,
+        out.with_suffix(".png"),
+        phase_names=[p.name for p in constraint_set.phases],
+    )
     return constraint_set, demo.u
 
 
@@ -181,6 +224,7 @@ class CollectionInterrupted(KeyboardInterrupt):
 @contextmanager
 def _signals_as_interrupt() -> Iterator[None]:
     """Turn SIGTERM (``kill``) like SIGINT into KeyboardInterrupt carrying the signal number."""
+
     def interrupt(signum, frame):
         raise CollectionInterrupted(f"signal {signum}", signum)
 
@@ -197,8 +241,10 @@ def read_sidecar(root: Path) -> dict:
     try:
         sidecar = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        raise CollectionError(f"{root} has no readable {SIDECAR} ({exc}): it was not made by fls collect, or a "
-                              "LeRobot dataset edit (lerobot-edit-dataset) left it behind") from exc
+        raise CollectionError(
+            f"{root} has no readable {SIDECAR} ({exc}): it was not made by fls collect, or a "
+            "LeRobot dataset edit (lerobot-edit-dataset) left it behind"
+        ) from exc
     if sidecar.get("format") != SIDECAR_FORMAT or sidecar.get("version") != SIDECAR_VERSION:
         raise CollectionError(f"{path} is not a {SIDECAR_FORMAT} v{SIDECAR_VERSION} file")
     return sidecar
@@ -212,10 +258,15 @@ def _check_schema(root: Path, features: dict) -> None:
     except (OSError, json.JSONDecodeError, KeyError) as exc:
         raise CollectionError(f"cannot resume {root}: no readable LeRobot dataset there ({exc})") from exc
     for key, spec in features.items():
-        if key not in existing or list(existing[key]["shape"]) != list(spec["shape"]) \
-                or existing[key]["dtype"] != spec["dtype"]:
-            raise CollectionError(f"cannot resume {root}: it is a dataset of another schema "
-                                  f"(feature {key!r} is {existing.get(key)}, expected {spec})")
+        if (
+            key not in existing
+            or list(existing[key]["shape"]) != list(spec["shape"])
+            or existing[key]["dtype"] != spec["dtype"]
+        ):
+            raise CollectionError(
+                f"cannot resume {root}: it is a dataset of another schema "
+                f"(feature {key!r} is {existing.get(key)}, expected {spec})"
+            )
 
 
 def _differences(recorded: dict, given: dict, prefix: str = "") -> list[str]:
@@ -233,13 +284,17 @@ def _differences(recorded: dict, given: dict, prefix: str = "") -> list[str]:
 def _check_same_collection(where: Path, recorded: dict, given: dict) -> None:
     """Refuse to resume a collection recorded (mode, constraints, protocol) with other arguments."""
     if recorded["mode"] != given["mode"]:
-        raise CollectionError(f"cannot resume {where}: it holds {recorded['mode']} demonstrations, not {given['mode']}")
+        raise CollectionError(
+            f"cannot resume {where}: it holds {recorded['mode']} demonstrations, not {given['mode']}"
+        )
     if recorded["constraints"] != given["constraints"]:
         raise CollectionError(f"cannot resume {where}: it was collected with other constraints")
     changes = _differences(recorded["protocol"], given["protocol"])
     if changes:
-        raise CollectionError(f"cannot resume {where}: it was started with other arguments ({'; '.join(changes)}); "
-                              "resume with the original ones, or collect into a new root")
+        raise CollectionError(
+            f"cannot resume {where}: it was started with other arguments ({'; '.join(changes)}); "
+            "resume with the original ones, or collect into a new root"
+        )
 
 
 def _sidecar(header: dict, records: list[dict], complete: bool, n_pegs: int) -> dict:
@@ -248,21 +303,31 @@ def _sidecar(header: dict, records: list[dict], complete: bool, n_pegs: int) -> 
     kept = [r for r in records if r["kept"]]
     pegs = [str(p) for p in range(n_pegs)]
     wanted = header["protocol"]["episodes_per_peg"]
-    episodes = [{"episode_index": i} | {k: v for k, v in r.items() if k not in ("attempt", "kept")}
-                for i, r in enumerate(kept)]
+    episodes = [
+        {"episode_index": i} | {k: v for k, v in r.items() if k not in ("attempt", "kept")}
+        for i, r in enumerate(kept)
+    ]
 
     def count(peg: str, success: bool) -> int:
         return sum(1 for r in records if str(r["source_peg"]) == peg and r["success"] == success)
 
-    return {"format": SIDECAR_FORMAT, "version": SIDECAR_VERSION, "mode": header["mode"],
-            "constraints": header["constraints"], "protocol": header["protocol"], "episodes": episodes,
-            "attempts": len(records), "complete": complete,
-            "failures_per_peg": {p: count(p, success=False) for p in pegs},
-            "missing_per_peg": {p: wanted - count(p, success=True) for p in pegs}}
+    return {
+        "format": SIDECAR_FORMAT,
+        "version": SIDECAR_VERSION,
+        "mode": header["mode"],
+        "constraints": header["constraints"],
+        "protocol": header["protocol"],
+        "episodes": episodes,
+        "attempts": len(records),
+        "complete": complete,
+        "failures_per_peg": {p: count(p, success=False) for p in pegs},
+        "missing_per_peg": {p: wanted - count(p, success=True) for p in pegs},
+    }
 
 
-def _build_dataset(root: Path, repo_id: str, journal: CollectionJournal, records: list[dict], features: dict,
-                   sidecar: dict) -> None:
+def _build_dataset(
+    root: Path, repo_id: str, journal: CollectionJournal, records: list[dict], features: dict, sidecar: dict
+) -> None:
     """(Re)build the LeRobotDataset at ``root`` from the journal's kept attempts, then swap it in whole."""
     staging, replaced = root.with_name(root.name + ".building"), root.with_name(root.name + ".replaced")
     for leftover in (staging, replaced):
@@ -275,8 +340,9 @@ def _build_dataset(root: Path, repo_id: str, journal: CollectionJournal, records
     finally:
         writer.finalize()
     (staging / SIDECAR).write_text(json.dumps(sidecar, indent=2))
-    (staging / "README.md").write_text(build_card(LeRobotDatasetMetadata(repo_id, root=staging), repo_id,
-                                                  sidecar).content)
+    (staging / "README.md").write_text(
+        build_card(LeRobotDatasetMetadata(repo_id, root=staging), repo_id, sidecar).content
+    )
     if root.exists():
         root.rename(replaced)
     staging.rename(root)
@@ -288,13 +354,17 @@ def _check_feasible(constraints: ConstraintSet) -> None:
     stiffer than the haptic device can render."""
     z_low_m, z_high_m = float(TIP_LOW_M[2]), float(TIP_HIGH_M[2])
     for phase in constraints.phases:
-        for arm, (z_min, z_max) in zip(ARMS, phase.z_bounds_m):
+        for arm, (z_min, z_max) in zip(ARMS, phase.z_bounds_m, strict=True):
             if z_min < z_low_m or z_max > z_high_m:
-                raise CollectionError(f"phase {phase.index} ({phase.name}): the {arm} band [{z_min}, {z_max}] m "
-                                      f"leaves the tips' workspace [{z_low_m}, {z_high_m}] m above the board")
+                raise CollectionError(
+                    f"phase {phase.index} ({phase.name}): the {arm} band [{z_min}, {z_max}] m "
+                    f"leaves the tips' workspace [{z_low_m}, {z_high_m}] m above the board"
+                )
     if constraints.k_p_n_per_m > DEVICE_MAX_STIFFNESS_N_PER_M:
-        raise CollectionError(f"k_p_n_per_m {constraints.k_p_n_per_m} N/m is stiffer than the haptic device renders "
-                              f"({DEVICE_MAX_STIFFNESS_N_PER_M} N/m)")
+        raise CollectionError(
+            f"k_p_n_per_m {constraints.k_p_n_per_m} N/m is stiffer than the haptic device renders "
+            f"({DEVICE_MAX_STIFFNESS_N_PER_M} N/m)"
+        )
 
 
 def _operator_record(operator: TeleoperatorConfig) -> dict:
@@ -309,11 +379,20 @@ def collection_started(root: str | Path) -> bool:
     return Path(root).exists() or CollectionJournal(journal_path(root)).exists()
 
 
-def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: str, episodes_per_peg: int = 4,
-            seed: int = 0, keep_failures: bool = False, resume: bool = False,
-            max_attempts: int = COLLECTION_MAX_ATTEMPTS,
-            progress: bool = True, depth_bias_std_m: float | None = None,
-            operator: TeleoperatorConfig | None = None) -> CollectionReport:
+def collect(
+    mode: str,
+    constraints: ConstraintSet,
+    root: str | Path,
+    repo_id: str,
+    episodes_per_peg: int = 4,
+    seed: int = 0,
+    keep_failures: bool = False,
+    resume: bool = False,
+    max_attempts: int = COLLECTION_MAX_ATTEMPTS,
+    progress: bool = True,
+    depth_bias_std_m: float | None = None,
+    operator: TeleoperatorConfig | None = None,
+) -> CollectionReport:
     """Collect ``episodes_per_peg`` successful demonstrations per source peg into a LeRobotDataset.
 
     ``operator``: the config of the operator that demonstrates (any ``TeleoperatorConfig`` whose device
@@ -345,16 +424,31 @@ def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: st
                 raise CollectionError(f"depth_bias_std_m must be >= 0, got {depth_bias_std_m}")
             operator = replace(operator, depth_bias_std_m=depth_bias_std_m)
     elif depth_bias_std_m is not None:
-        raise CollectionError("depth_bias_std_m is a parameter of the default simulated surgeon; with an "
-                              "operator config, set it there")
-    header = json.loads(json.dumps({  # as it reads back from the journal
-        "mode": mode, "constraints": constraints.to_json_dict(),
-        "protocol": {"episodes_per_peg": episodes_per_peg, "seed": seed, "keep_failures": keep_failures,
-                     "max_attempts": max_attempts, "operator": _operator_record(operator)}}))
+        raise CollectionError(
+            "depth_bias_std_m is a parameter of the default simulated surgeon; with an "
+            "operator config, set it there"
+        )
+    header = json.loads(
+        json.dumps(
+            {  # as it reads back from the journal
+                "mode": mode,
+                "constraints": constraints.to_json_dict(),
+                "protocol": {
+                    "episodes_per_peg": episodes_per_peg,
+                    "seed": seed,
+                    "keep_failures": keep_failures,
+                    "max_attempts": max_attempts,
+                    "operator": _operator_record(operator),
+                },
+            }
+        )
+    )
     journal = CollectionJournal(journal_path(root))
     if not resume:
         if collection_started(root):
-            raise CollectionError(f"{root} already exists: choose a new --root, or pass --resume to continue it")
+            raise CollectionError(
+                f"{root} already exists: choose a new --root, or pass --resume to continue it"
+            )
         journal.create(header)
     elif journal.exists():
         _check_same_collection(journal.path, journal.header(), header)
@@ -363,26 +457,41 @@ def collect(mode: str, constraints: ConstraintSet, root: str | Path, repo_id: st
         sidecar = read_sidecar(root)
         _check_same_collection(root, sidecar, header)
         if not sidecar.get("complete"):
-            raise CollectionError(f"cannot resume {root}: it holds an interrupted collection without its journal "
-                                  f"({journal.path}); collect it again into a new root")
+            raise CollectionError(
+                f"cannot resume {root}: it holds an interrupted collection without its journal "
+                f"({journal.path}); collect it again into a new root"
+            )
         return _report(root, sidecar, 0.0, already_complete=True)
     else:
-        raise CollectionError(f"nothing to resume at {root}: neither a dataset nor a journal ({journal.path})")
+        raise CollectionError(
+            f"nothing to resume at {root}: neither a dataset nor a journal ({journal.path})"
+        )
     with journal.lock(), _signals_as_interrupt():
-        return _collect_from_journal(journal, root, repo_id, header, constraints, operator, features, progress)
+        return _collect_from_journal(
+            journal, root, repo_id, header, constraints, operator, features, progress
+        )
 
 
-def _collect_from_journal(journal: CollectionJournal, root: Path, repo_id: str, header: dict,
-                          constraints: ConstraintSet, operator_config: TeleoperatorConfig, features: dict,
-                          progress: bool) -> CollectionReport:
+def _collect_from_journal(
+    journal: CollectionJournal,
+    root: Path,
+    repo_id: str,
+    header: dict,
+    constraints: ConstraintSet,
+    operator_config: TeleoperatorConfig,
+    features: dict,
+    progress: bool,
+) -> CollectionReport:
     """Run the protocol's attempts that the journal lacks, then build the dataset from it."""
     mode, protocol = header["mode"], header["protocol"]
     records = journal.records()
     env = PegTransferEnv()
     operator = make_teleoperator_from_config(operator_config)
     if not isinstance(operator, DemonstrationOperator):
-        raise CollectionError(f"operator {operator_config.type!r} is a Teleoperator without the demonstration "
-                              "protocol (start_demonstration, demonstration_status; see lerobot_fls.operators)")
+        raise CollectionError(
+            f"operator {operator_config.type!r} is a Teleoperator without the demonstration "
+            "protocol (start_demonstration, demonstration_status; see lerobot_fls.operators)"
+        )
     operator.connect()
     n_pegs = len(env.layout.source_pegs_m)
     slots = [p for p in range(n_pegs) for _ in range(protocol["episodes_per_peg"])]
@@ -394,12 +503,20 @@ def _collect_from_journal(journal: CollectionJournal, root: Path, repo_id: str, 
             for _ in range(protocol["max_attempts"]):
                 if attempt == len(records):
                     episode_seed = protocol["seed"] * 10_000 + attempt
-                    demo, frames = _run_episode(env, operator, episode_seed, peg, constraints,
-                                                mode == "constrained", record=True)
+                    demo, frames = _run_episode(
+                        env, operator, episode_seed, peg, constraints, mode == "constrained", record=True
+                    )
                     kept = demo.success or protocol["keep_failures"]
-                    record = {"attempt": attempt, "source_peg": peg, "seed": episode_seed, "success": demo.success,
-                              "kept": kept, "frames": int(len(demo.u) - 1), **demo.notes,
-                              "unexpected_jaw_events": demo.unexpected_jaw_events}
+                    record = {
+                        "attempt": attempt,
+                        "source_peg": peg,
+                        "seed": episode_seed,
+                        "success": demo.success,
+                        "kept": kept,
+                        "frames": int(len(demo.u) - 1),
+                        **demo.notes,
+                        "unexpected_jaw_events": demo.unexpected_jaw_events,
+                    }
                     journal.append(record, frames if kept else None)
                     records.append(record)
                 attempt += 1
@@ -409,12 +526,19 @@ def _collect_from_journal(journal: CollectionJournal, root: Path, repo_id: str, 
     except KeyboardInterrupt as interrupt:
         bar.close()
         if any(r["kept"] for r in records):
-            _build_dataset(root, repo_id, journal, records, features,
-                           _sidecar(header, records, complete=False, n_pegs=n_pegs))
+            _build_dataset(
+                root,
+                repo_id,
+                journal,
+                records,
+                features,
+                _sidecar(header, records, complete=False, n_pegs=n_pegs),
+            )
         kept = sum(r["kept"] for r in records)
         raise CollectionInterrupted(
             f"interrupted: {kept} demonstrations kept ({root}; journal {journal.path}); "
-            "rerun the same command with --resume to continue", getattr(interrupt, "signum", signal.SIGINT)
+            "rerun the same command with --resume to continue",
+            getattr(interrupt, "signum", signal.SIGINT),
         ) from interrupt
     finally:
         bar.close()
@@ -428,6 +552,13 @@ def _collect_from_journal(journal: CollectionJournal, root: Path, repo_id: str, 
 
 
 def _report(root: Path, sidecar: dict, seconds: float, already_complete: bool = False) -> CollectionReport:
-    return CollectionReport(sidecar["mode"], str(root), sum(e["success"] for e in sidecar["episodes"]),
-                            sidecar["failures_per_peg"], sidecar["missing_per_peg"], seconds, sidecar["episodes"],
-                            already_complete)
+    return CollectionReport(
+        sidecar["mode"],
+        str(root),
+        sum(e["success"] for e in sidecar["episodes"]),
+        sidecar["failures_per_peg"],
+        sidecar["missing_per_peg"],
+        seconds,
+        sidecar["episodes"],
+        already_complete,
+    )

@@ -65,10 +65,12 @@ class PhaseConstraint:
     def __post_init__(self) -> None:
         bounds = np.array(self.z_bounds_m, dtype=float)
         if bounds.shape != (2, 2):
-            raise ConstraintsError(f"phase {self.index}: z_bounds_m must have shape (2, 2), got {bounds.shape}")
+            raise ConstraintsError(
+                f"phase {self.index}: z_bounds_m must have shape (2, 2), got {bounds.shape}"
+            )
         if not np.all(np.isfinite(bounds)):
             raise ConstraintsError(f"phase {self.index}: z_bounds_m must be finite, got {bounds.tolist()}")
-        for arm, (z_min, z_max) in zip(ARMS, bounds):
+        for arm, (z_min, z_max) in zip(ARMS, bounds, strict=True):
             if z_min > z_max:
                 raise ConstraintsError(f"phase {self.index}: {arm} z_min {z_min} m > z_max {z_max} m")
         if self.trigger not in TRIGGERS:
@@ -82,7 +84,11 @@ class PhaseConstraint:
         if not isinstance(other, PhaseConstraint):
             return NotImplemented
         return (self.index, self.name, self.trigger, self.start_frame, self.end_frame) == (
-            other.index, other.name, other.trigger, other.start_frame, other.end_frame
+            other.index,
+            other.name,
+            other.trigger,
+            other.start_frame,
+            other.end_frame,
         ) and np.array_equal(self.z_bounds_m, other.z_bounds_m)
 
 
@@ -100,7 +106,9 @@ def extract_constraints(
     except ValueError as exc:
         raise ConstraintsError(str(exc)) from exc
     if phases[-1].end_frame != u.shape[0] - 1:
-        raise ConstraintsError(f"the phases end at frame {phases[-1].end_frame}, the trajectory at {u.shape[0] - 1}")
+        raise ConstraintsError(
+            f"the phases end at frame {phases[-1].end_frame}, the trajectory at {u.shape[0] - 1}"
+        )
     if names is None:
         names = [f"phase {phase.index}" for phase in phases]
     if len(names) != len(phases):
@@ -109,7 +117,7 @@ def extract_constraints(
         raise ConstraintsError(f"margin_m must be finite and >= 0, got {margin_m!r}")
     heights = z_ref(u)
     constraints = []
-    for phase, name in zip(phases, names):
+    for phase, name in zip(phases, names, strict=True):
         ends = heights[[phase.start_frame, phase.end_frame]]  # (2 frames, 2 arms)
         bounds = np.stack([ends.min(axis=0) - margin_m, ends.max(axis=0) + margin_m], axis=1)
         constraints.append(
@@ -145,12 +153,23 @@ class ConstraintSet:
             raise ConstraintsError(
                 f"exemplar_condition must be a TransitionCondition, got {type(self.exemplar_condition).__name__}"
             )
-        if isinstance(self.collection_n_stop, bool) or not isinstance(self.collection_n_stop, numbers.Integral) \
-                or self.collection_n_stop < 1:
-            raise ConstraintsError(f"collection_n_stop must be an integer >= 1, got {self.collection_n_stop!r}")
-        if isinstance(self.k_p_n_per_m, bool) or not isinstance(self.k_p_n_per_m, numbers.Real) \
-                or not math.isfinite(self.k_p_n_per_m) or self.k_p_n_per_m <= 0:
-            raise ConstraintsError(f"k_p_n_per_m must be a positive finite gain (N/m), got {self.k_p_n_per_m!r}")
+        if (
+            isinstance(self.collection_n_stop, bool)
+            or not isinstance(self.collection_n_stop, numbers.Integral)
+            or self.collection_n_stop < 1
+        ):
+            raise ConstraintsError(
+                f"collection_n_stop must be an integer >= 1, got {self.collection_n_stop!r}"
+            )
+        if (
+            isinstance(self.k_p_n_per_m, bool)
+            or not isinstance(self.k_p_n_per_m, numbers.Real)
+            or not math.isfinite(self.k_p_n_per_m)
+            or self.k_p_n_per_m <= 0
+        ):
+            raise ConstraintsError(
+                f"k_p_n_per_m must be a positive finite gain (N/m), got {self.k_p_n_per_m!r}"
+            )
         if not isinstance(self.metadata, dict) or not all(isinstance(key, str) for key in self.metadata):
             raise ConstraintsError("metadata must be a dict with string keys")
         self.collection_n_stop = int(self.collection_n_stop)
@@ -231,16 +250,23 @@ class ConstraintSet:
             raise ConstraintsError(f"format is {file_format!r}, expected {FILE_FORMAT!r}")
         version = top.take("version", int)
         if version != FILE_VERSION:
-            raise ConstraintsError(f"version {version} is not supported (this reader knows version {FILE_VERSION})")
+            raise ConstraintsError(
+                f"version {version} is not supported (this reader knows version {FILE_VERSION})"
+            )
         s = _Fields(top.take("transition_condition", dict), "transition_condition")
-        condition_args = {"v_stop_m_s": s.take("v_stop_m_s", float), "n_stop": s.take("n_stop", int),
-                          "dt_s": s.take("dt_s", float)}
+        condition_args = {
+            "v_stop_m_s": s.take("v_stop_m_s", float),
+            "n_stop": s.take("n_stop", int),
+            "dt_s": s.take("dt_s", float),
+        }
         s.reject_unknown()
         try:
             condition = TransitionCondition(**condition_args)
         except ValueError as exc:
             raise ConstraintsError(f"transition_condition: {exc}") from exc
-        phases = [_phase_from_json(entry, position) for position, entry in enumerate(top.take("phases", list))]
+        phases = [
+            _phase_from_json(entry, position) for position, entry in enumerate(top.take("phases", list))
+        ]
         constraint_set = cls(
             phases=phases,
             exemplar_condition=condition,
@@ -265,7 +291,9 @@ def feedback_force(
     z = np.asarray(z_ref_m, dtype=float)
     bounds = np.asarray(z_bounds_m, dtype=float)
     if z.shape[-1:] != (2,) or bounds.shape[-2:] != (2, 2):
-        raise ValueError(f"z_ref_m must be (..., 2) and z_bounds_m (..., 2, 2), got {z.shape} and {bounds.shape}")
+        raise ValueError(
+            f"z_ref_m must be (..., 2) and z_bounds_m (..., 2, 2), got {z.shape} and {bounds.shape}"
+        )
     if not (math.isfinite(k_p_n_per_m) and k_p_n_per_m > 0):
         raise ValueError(f"k_p_n_per_m must be positive and finite, got {k_p_n_per_m!r}")
     z_min, z_max = bounds[..., 0], bounds[..., 1]
@@ -303,7 +331,13 @@ class _Fields:
         else:
             ok = isinstance(value, kind)
         if not ok:
-            expected = {float: "a number", int: "an integer", str: "a string", list: "a list", dict: "an object"}[kind]
+            expected = {
+                float: "a number",
+                int: "an integer",
+                str: "a string",
+                list: "a list",
+                dict: "an object",
+            }[kind]
             raise ConstraintsError(
                 f"{self._where}: field {key!r} must be {expected}, got {_json_type(value)} {value!r}"
             )
@@ -342,6 +376,13 @@ def _phase_from_json(entry: object, position: int) -> PhaseConstraint:
 
 
 def _json_type(value: object) -> str:
-    names = {bool: "a boolean", int: "an integer", float: "a number", str: "a string", list: "a list",
-             dict: "an object", type(None): "null"}
+    names = {
+        bool: "a boolean",
+        int: "an integer",
+        float: "a number",
+        str: "a string",
+        list: "a list",
+        dict: "an object",
+        type(None): "null",
+    }
     return names.get(type(value), type(value).__name__)

@@ -38,27 +38,38 @@ def _description(repo_id: str, sidecar: dict, image_shape: tuple[int, ...]) -> s
     operator = protocol["operator"]
     constraints = sidecar["constraints"]
     height, width = image_shape[:2]
-    how = ("with force feedback: per phase, z bounds from one exemplary demonstration; a tracker follows the "
-           "phase online and a spring force (k_p = {k_p:g} N/m, at most {f_max:g} N) pushes the operator's "
-           "devices back inside the band".format(k_p=constraints["k_p_n_per_m"], f_max=DEVICE_MAX_FORCE_N)
-           if mode == "constrained" else
-           "without force feedback (the paper's Normal baseline); phases and bounds are still tracked and "
-           "recorded, and `feedback_force_z` is zero by design")
+    how = (
+        "with force feedback: per phase, z bounds from one exemplary demonstration; a tracker follows the "
+        "phase online and a spring force (k_p = {k_p:g} N/m, at most {f_max:g} N) pushes the operator's "
+        "devices back inside the band".format(k_p=constraints["k_p_n_per_m"], f_max=DEVICE_MAX_FORCE_N)
+        if mode == "constrained"
+        else "without force feedback (the paper's Normal baseline); phases and bounds are still tracked and "
+        "recorded, and `feedback_force_z` is zero by design"
+    )
     phases = "\n".join(
-        f"| {p['index']} | {p['name']} | " + " | ".join(
-            f"{1e3 * p['z_bounds_m'][arm][0]:.1f} to {1e3 * p['z_bounds_m'][arm][1]:.1f}" for arm in ARMS) + " |"
-        for p in constraints["phases"])
-    kept = (f"{len(episodes) - failed} successful demonstrations" +
-            (f" and {failed} failed ones (marked `success: false` in `meta/fls_collection.json`)" if failed else ""))
-    kept_rule = "failed attempts are kept" if protocol["keep_failures"] else "only successful demonstrations are kept"
+        f"| {p['index']} | {p['name']} | "
+        + " | ".join(
+            f"{1e3 * p['z_bounds_m'][arm][0]:.1f} to {1e3 * p['z_bounds_m'][arm][1]:.1f}" for arm in ARMS
+        )
+        + " |"
+        for p in constraints["phases"]
+    )
+    kept = f"{len(episodes) - failed} successful demonstrations" + (
+        f" and {failed} failed ones (marked `success: false` in `meta/fls_collection.json`)" if failed else ""
+    )
+    kept_rule = (
+        "failed attempts are kept" if protocol["keep_failures"] else "only successful demonstrations are kept"
+    )
     if "type" in operator:  # another operator than the default simulated surgeon
-        who = (f"the LeRobot teleoperator `{operator['type']}` (its parameters are in "
-               "`meta/fls_collection.json`).")
+        who = (
+            f"the LeRobot teleoperator `{operator['type']}` (its parameters are in "
+            "`meta/fls_collection.json`)."
+        )
     else:
         who = f"""a simulated surgeon at two haptic devices (lerobot-fls `SimulatedSurgeon`). It reads the ring \
 pose and the jaw contacts from the simulator and adds the errors of a person judging them from a \
-monocular image: a depth (z) misjudgement drawn per approach (std {1e3 * operator['depth_bias_std_m']:g} mm), \
-a lateral error (std {1e3 * operator['lateral_noise_std_m']:g} mm), a low-pass tremor, pauses at aim points, \
+monocular image: a depth (z) misjudgement drawn per approach (std {1e3 * operator["depth_bias_std_m"]:g} mm), \
+a lateral error (std {1e3 * operator["lateral_noise_std_m"]:g} mm), a low-pass tremor, pauses at aim points, \
 per-episode speed and carry height, and re-grasps after a failed grasp."""
     return f"""**{repo_id}**
 
@@ -86,10 +97,10 @@ which is expected.
 ### How it was made
 
 - Operator: {who}
-- Protocol: {protocol['episodes_per_peg']} demonstrations per source peg, seed {protocol['seed']}; each slot is \
-tried up to {protocol['max_attempts']} times; {kept_rule} ({sidecar['attempts']} attempts in all).
+- Protocol: {protocol["episodes_per_peg"]} demonstrations per source peg, seed {protocol["seed"]}; each slot is \
+tried up to {protocol["max_attempts"]} times; {kept_rule} ({sidecar["attempts"]} attempts in all).
 - Constraints, from the exemplary demonstration (S with n_stop = \
-{constraints['transition_condition']['n_stop']}; {constraints['collection_n_stop']} during collection), z bounds per phase in mm:
+{constraints["transition_condition"]["n_stop"]}; {constraints["collection_n_stop"]} during collection), z bounds per phase in mm:
 
 | phase | name | left z | right z |
 |---|---|---|---|
@@ -114,11 +125,20 @@ def card_kwargs(meta: LeRobotDatasetMetadata, repo_id: str, sidecar: dict) -> di
     ``LeRobotDataset.push_to_hub(tags=TAGS, license=LICENSE, **card_kwargs(...))`` forwards to
     ``create_lerobot_dataset_card``."""
     shape = tuple(meta.features["observation.images.endoscope"]["shape"])
-    return {"url": HOMEPAGE, "paper": PAPER_URL, "citation_bibtex": PAPER_BIBTEX,
-            "dataset_description": _description(repo_id, sidecar, shape)}
+    return {
+        "url": HOMEPAGE,
+        "paper": PAPER_URL,
+        "citation_bibtex": PAPER_BIBTEX,
+        "dataset_description": _description(repo_id, sidecar, shape),
+    }
 
 
 def build_card(meta: LeRobotDatasetMetadata, repo_id: str, sidecar: dict) -> DatasetCard:
     """The card of the dataset of ``meta`` published as ``repo_id``, built exactly as ``push_to_hub`` does."""
-    return create_lerobot_dataset_card(tags=TAGS, dataset_info=meta.info, license=LICENSE, repo_id=repo_id,
-                                       **card_kwargs(meta, repo_id, sidecar))
+    return create_lerobot_dataset_card(
+        tags=TAGS,
+        dataset_info=meta.info,
+        license=LICENSE,
+        repo_id=repo_id,
+        **card_kwargs(meta, repo_id, sidecar),
+    )

@@ -107,17 +107,30 @@ class PegTransferEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, obs_type: str = "pixels_agent_pos", render_mode: str | None = "rgb_array",
-                 image_width: int = 128, image_height: int = 96, render_width: int = 320,
-                 render_height: int = 240, layout: BoardLayout | None = None,
-                 source_peg: int | None = None, episode_record_dir: str | Path | None = None,
-                 shield_constraints: str | Path | None = None, shield_mode: str = "hard") -> None:
+    def __init__(
+        self,
+        obs_type: str = "pixels_agent_pos",
+        render_mode: str | None = "rgb_array",
+        image_width: int = 128,
+        image_height: int = 96,
+        render_width: int = 320,
+        render_height: int = 240,
+        layout: BoardLayout | None = None,
+        source_peg: int | None = None,
+        episode_record_dir: str | Path | None = None,
+        shield_constraints: str | Path | None = None,
+        shield_mode: str = "hard",
+    ) -> None:
         if obs_type not in OBS_TYPES:
             raise ValueError(f"unknown obs_type {obs_type!r}; valid values are {OBS_TYPES}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; the only render mode is 'rgb_array'")
-        for name, size in (("image_width", image_width), ("image_height", image_height),
-                           ("render_width", render_width), ("render_height", render_height)):
+        for name, size in (
+            ("image_width", image_width),
+            ("image_height", image_height),
+            ("render_width", render_width),
+            ("render_height", render_height),
+        ):
             if isinstance(size, bool) or not isinstance(size, int) or size < 1:
                 raise ValueError(f"{name} must be a positive number of pixels, got {size!r}")
         self.obs_type = obs_type
@@ -129,17 +142,34 @@ class PegTransferEnv(gym.Env):
             self.layout.source_peg(source_peg)  # raises LayoutError (a ValueError) naming the valid values
         self.default_source_peg = source_peg
         self.episode_record_dir = None if episode_record_dir is None else Path(episode_record_dir)
-        self.shield = (None if shield_constraints is None
-                       else ConstraintShield(ConstraintSet.load(shield_constraints), shield_mode))
+        self.shield = (
+            None
+            if shield_constraints is None
+            else ConstraintShield(ConstraintSet.load(shield_constraints), shield_mode)
+        )
         self.last_shield_step: ShieldStep | None = None
         self.physics = FLSPhysics(self.layout, self.image_size, self.render_size)
         self.n_substeps = int(round(CONTROL_PERIOD_S / self.physics.model.opt.timestep))
-        self.ik = {s: PortIK(m.base_pos_m, m.base_yaw_rad, m.port_m, step_dt_s=CONTROL_PERIOD_S / IK_ITERATIONS,
-                             max_iterations=IK_ITERATIONS)
-                   for s in ARMS for m in [self.layout.arm(s)]}
-        self.home_q = {s: np.round(self.ik[s].home(np.array(self.layout.arm(s).home_q_seed_rad),
-                                                   np.array(self.layout.arm(s).home_tip_m)).q,
-                                   JOINT_TARGET_DECIMALS) for s in ARMS}
+        self.ik = {
+            s: PortIK(
+                m.base_pos_m,
+                m.base_yaw_rad,
+                m.port_m,
+                step_dt_s=CONTROL_PERIOD_S / IK_ITERATIONS,
+                max_iterations=IK_ITERATIONS,
+            )
+            for s in ARMS
+            for m in [self.layout.arm(s)]
+        }
+        self.home_q = {
+            s: np.round(
+                self.ik[s]
+                .home(np.array(self.layout.arm(s).home_q_seed_rad), np.array(self.layout.arm(s).home_tip_m))
+                .q,
+                JOINT_TARGET_DECIMALS,
+            )
+            for s in ARMS
+        }
         self.tracker = StageTracker(self.layout)
         self._renderers: dict[str, mujoco.Renderer] = {}  # made lazily, in the process that renders
         _LIVE_ENVS.add(self)
@@ -147,9 +177,14 @@ class PegTransferEnv(gym.Env):
         high = np.concatenate([TIP_HIGH_M, TIP_HIGH_M, [1.0, 1.0]]).astype(np.float32)
         self.action_space = spaces.Box(low, high, dtype=np.float32)
         obs = {
-            "pixels": spaces.Dict({"endoscope": spaces.Box(0, 255, (image_height, image_width, 3), np.uint8)}),
-            "agent_pos": spaces.Box(np.array([-0.5] * 6 + [0, 0], np.float32),
-                                    np.array([0.5] * 6 + [1, 1], np.float32), dtype=np.float32),
+            "pixels": spaces.Dict(
+                {"endoscope": spaces.Box(0, 255, (image_height, image_width, 3), np.uint8)}
+            ),
+            "agent_pos": spaces.Box(
+                np.array([-0.5] * 6 + [0, 0], np.float32),
+                np.array([0.5] * 6 + [1, 1], np.float32),
+                dtype=np.float32,
+            ),
         }
         if obs_type == "pixels_agent_pos_environment_state":
             obs["environment_state"] = spaces.Box(-1.0, 1.0, (7,), np.float64)
@@ -208,14 +243,16 @@ class PegTransferEnv(gym.Env):
         if not np.all(np.isfinite(u)):
             raise ActionError(f"action contains NaN or infinite values: {u.tolist()}")
         clipped = np.clip(u, self.action_space.low, self.action_space.high)
-        self.action_clipped = np.array([np.any(clipped[3 * i:3 * i + 3] != u[3 * i:3 * i + 3]) for i in range(2)])
+        self.action_clipped = np.array(
+            [np.any(clipped[3 * i : 3 * i + 3] != u[3 * i : 3 * i + 3]) for i in range(2)]
+        )
         u = clipped
         if self.shield is not None:
             self.last_shield_step = self.shield.filter(u)
             u = self.last_shield_step.command
         q_start = dict(self.q_command)
         for i, side in enumerate(ARMS):
-            self.tip_target[side] = u[3 * i:3 * i + 3]
+            self.tip_target[side] = u[3 * i : 3 * i + 3]
             self.last_ik[side] = self.ik[side].solve(self.tip_target[side])
             # placo's QP differs run to run in the last digits (memory-alignment dependent); quantizing the
             # joint targets keeps those differences out of the physics, so a seed replays exactly.
@@ -291,8 +328,13 @@ class PegTransferEnv(gym.Env):
         """Write the record of the episode that is ending, if records are on and it was seeded."""
         if self.episode_record_dir is None or self.episode_seed is None:
             return
-        record = {"seed": self.episode_seed, "source_peg": self.source_peg, "stage": self.tracker.stage,
-                  "steps": self.episode_steps, "max_contact_force_n": self.max_contact_force_n}
+        record = {
+            "seed": self.episode_seed,
+            "source_peg": self.source_peg,
+            "stage": self.tracker.stage,
+            "steps": self.episode_steps,
+            "max_contact_force_n": self.max_contact_force_n,
+        }
         if self.shield is not None:
             record["shield"] = {"mode": self.shield.mode, **self.shield.episode.as_record()}
         self.episode_record_dir.mkdir(parents=True, exist_ok=True)
@@ -330,8 +372,11 @@ class PegTransferEnv(gym.Env):
         shield = {}
         if self.shield is not None:
             step = self.last_shield_step
-            shield = {"shield_phase": self.shield.phase, "shield_changed": step is not None and step.changed,
-                      "shield_correction_m": np.zeros(2) if step is None else step.correction_m}
+            shield = {
+                "shield_phase": self.shield.phase,
+                "shield_changed": step is not None and step.changed,
+                "shield_correction_m": np.zeros(2) if step is None else step.correction_m,
+            }
         return shield | {
             "is_success": self.tracker.stage == PLACED,
             "stage": self.tracker.stage,

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import re
+import shutil
 import subprocess
 import sys
 from dataclasses import asdict, dataclass
@@ -62,9 +62,18 @@ class PegEvaluation:
         return stage_rate(self.max_stages, stage)
 
 
-def run_lerobot_eval(policy_path: Path, source_peg: int, episodes: int, seed: int, output_dir: Path,
-                     batch_size: int, device: str, episode_length: int | None = None,
-                     torch_threads: int = 1, shield: tuple[Path, str] | None = None) -> PegEvaluation:
+def run_lerobot_eval(
+    policy_path: Path,
+    source_peg: int,
+    episodes: int,
+    seed: int,
+    output_dir: Path,
+    batch_size: int,
+    device: str,
+    episode_length: int | None = None,
+    torch_threads: int = 1,
+    shield: tuple[Path, str] | None = None,
+) -> PegEvaluation:
     """One ``lerobot-eval`` of ``episodes`` episodes on ``source_peg``; its output lands in ``output_dir``,
     the env's episode records in ``output_dir/episodes``. ``episode_length``: env steps before
     truncation (None: the env config's default); ``torch_threads``: the run's ``OMP_NUM_THREADS``;
@@ -74,11 +83,20 @@ def run_lerobot_eval(policy_path: Path, source_peg: int, episodes: int, seed: in
         length += [f"--env.shield_constraints={shield[0]}", f"--env.shield_mode={shield[1]}"]
     record_dir = output_dir / "episodes"
     command = [
-        sys.executable, "-m", "lerobot.scripts.lerobot_eval",
-        f"--policy.path={policy_path}", f"--policy.device={device}",
-        "--env.type=fls", f"--env.source_peg={source_peg}",
-        f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch_size}", "--eval.use_async_envs=false",
-        f"--seed={seed}", f"--output_dir={output_dir}", f"--env.episode_record_dir={record_dir}", *length,
+        sys.executable,
+        "-m",
+        "lerobot.scripts.lerobot_eval",
+        f"--policy.path={policy_path}",
+        f"--policy.device={device}",
+        "--env.type=fls",
+        f"--env.source_peg={source_peg}",
+        f"--eval.n_episodes={episodes}",
+        f"--eval.batch_size={batch_size}",
+        "--eval.use_async_envs=false",
+        f"--seed={seed}",
+        f"--output_dir={output_dir}",
+        f"--env.episode_record_dir={record_dir}",
+        *length,
     ]
     shutil.rmtree(record_dir, ignore_errors=True)  # records of an earlier run must not be read as this one's
     environment = {**os.environ, "OMP_NUM_THREADS": str(torch_threads)}
@@ -87,25 +105,36 @@ def run_lerobot_eval(policy_path: Path, source_peg: int, episodes: int, seed: in
         output_dir.mkdir(parents=True, exist_ok=True)
         log = output_dir / "lerobot_eval_stderr.log"
         log.write_text(completed.stderr)
-        raise EvaluationError(f"lerobot-eval failed on source peg {source_peg} (rc {completed.returncode}): "
-                              f"{_exception_summary(completed.stderr)} (its whole output: {log})")
+        raise EvaluationError(
+            f"lerobot-eval failed on source peg {source_peg} (rc {completed.returncode}): "
+            f"{_exception_summary(completed.stderr)} (its whole output: {log})"
+        )
     info = json.loads((output_dir / "eval_info.json").read_text())
     (task,) = info["per_task"]
     max_stages = [int(round(r)) for r in task["metrics"]["max_rewards"]]
     seeds = list(range(seed, seed + episodes))
     records = [_read_episode_record(record_dir, s) for s in seeds]
     if [r["stage"] for r in records] != max_stages:
-        raise EvaluationError(f"the env's episode records in {record_dir} disagree with lerobot-eval's "
-                              f"max rewards: {[r['stage'] for r in records]} against {max_stages}")
-    return PegEvaluation(source_peg, max_stages, seeds, steps=[r["steps"] for r in records],
-                         max_contact_forces_n=[r["max_contact_force_n"] for r in records],
-                         shield=[r["shield"] for r in records] if shield is not None else None)
+        raise EvaluationError(
+            f"the env's episode records in {record_dir} disagree with lerobot-eval's "
+            f"max rewards: {[r['stage'] for r in records]} against {max_stages}"
+        )
+    return PegEvaluation(
+        source_peg,
+        max_stages,
+        seeds,
+        steps=[r["steps"] for r in records],
+        max_contact_forces_n=[r["max_contact_force_n"] for r in records],
+        shield=[r["shield"] for r in records] if shield is not None else None,
+    )
 
 
 def _exception_summary(stderr: str, max_chars: int = 200) -> str:
     """The last two exception lines of a Python traceback (the error, then its cause), each cut short."""
     lines = [line.strip() for line in stderr.splitlines()]
-    exceptions = [line for line in lines if EXCEPTION_LINE.match(line)] or [line for line in lines if line][-1:]
+    exceptions = [line for line in lines if EXCEPTION_LINE.match(line)] or [line for line in lines if line][
+        -1:
+    ]
     return " <- ".join(line[:max_chars] for line in reversed(exceptions[-2:]))
 
 
@@ -116,9 +145,17 @@ def _read_episode_record(record_dir: Path, seed: int) -> dict:
     return json.loads(path.read_text())
 
 
-def evaluate_policy(policy_path: str | Path, output_dir: str | Path, episodes_per_peg: int = 10, seed: int = 1000,
-                    batch_size: int = 10, device: str = "cpu", episode_length: int | None = None,
-                    torch_threads: int = 1, shield: tuple[str | Path, str] | None = None) -> dict:
+def evaluate_policy(
+    policy_path: str | Path,
+    output_dir: str | Path,
+    episodes_per_peg: int = 10,
+    seed: int = 1000,
+    batch_size: int = 10,
+    device: str = "cpu",
+    episode_length: int | None = None,
+    torch_threads: int = 1,
+    shield: tuple[str | Path, str] | None = None,
+) -> dict:
     """Evaluates the checkpoint at ``policy_path`` (a ``pretrained_model`` folder) on every source peg.
 
     Writes ``output_dir/evaluation.json`` (per peg and overall stage rates, per-episode stages) and
@@ -129,20 +166,36 @@ def evaluate_policy(policy_path: str | Path, output_dir: str | Path, episodes_pe
     """
     policy_path, output_dir = Path(policy_path), Path(output_dir)
     if not (policy_path / "config.json").is_file():
-        raise EvaluationError(f"{policy_path} is not a policy checkpoint (no config.json): pass a "
-                              "checkpoints/<step>/pretrained_model folder")
+        raise EvaluationError(
+            f"{policy_path} is not a policy checkpoint (no config.json): pass a "
+            "checkpoints/<step>/pretrained_model folder"
+        )
     if episodes_per_peg <= 0:
         raise EvaluationError(f"episodes_per_peg must be positive, got {episodes_per_peg}")
     if torch_threads <= 0:
         raise EvaluationError(f"torch_threads must be positive, got {torch_threads}")
     if shield is not None:
-        ConstraintShield(ConstraintSet.load(shield[0]), shield[1])  # a bad file or mode fails here, not in a worker
+        ConstraintShield(
+            ConstraintSet.load(shield[0]), shield[1]
+        )  # a bad file or mode fails here, not in a worker
         shield = (Path(shield[0]).resolve(), shield[1])
     output_dir.mkdir(parents=True, exist_ok=True)
     n_pegs = len(BoardLayout.simplified().source_pegs_m)
-    pegs = [run_lerobot_eval(policy_path, peg, episodes_per_peg, seed, output_dir / f"source_peg_{peg}",
-                             min(batch_size, episodes_per_peg), device, episode_length, torch_threads, shield)
-            for peg in range(n_pegs)]
+    pegs = [
+        run_lerobot_eval(
+            policy_path,
+            peg,
+            episodes_per_peg,
+            seed,
+            output_dir / f"source_peg_{peg}",
+            min(batch_size, episodes_per_peg),
+            device,
+            episode_length,
+            torch_threads,
+            shield,
+        )
+        for peg in range(n_pegs)
+    ]
     all_stages = [stage for peg in pegs for stage in peg.max_stages]
     report = {
         "policy_path": str(policy_path),
@@ -170,15 +223,24 @@ def episode_records(report: dict) -> list[dict]:
     records = []
     for peg in report["episodes"]:
         shield = peg["shield"] or [None] * len(peg["seeds"])
-        for seed, stage, steps, force, figures in zip(peg["seeds"], peg["max_stages"], peg["steps"],
-                                                      peg["max_contact_forces_n"], shield, strict=True):
-            record = {"seed": seed, "source_peg": peg["source_peg"], "stage": stage, "steps": steps,
-                      "max_contact_force_n": force}
+        for seed, stage, steps, force, figures in zip(
+            peg["seeds"], peg["max_stages"], peg["steps"], peg["max_contact_forces_n"], shield, strict=True
+        ):
+            record = {
+                "seed": seed,
+                "source_peg": peg["source_peg"],
+                "stage": stage,
+                "steps": steps,
+                "max_contact_force_n": force,
+            }
             if figures is not None:
-                record |= {"shield_steps": figures["steps_changed"], "max_correction_m": figures["max_correction_m"],
-                           "steps_below_band": figures["steps_below_band"],
-                           "max_depth_below_band_m": figures["max_depth_below_band_m"],
-                           "unexpected_jaw_events": figures["unexpected_jaw_events"]}
+                record |= {
+                    "shield_steps": figures["steps_changed"],
+                    "max_correction_m": figures["max_correction_m"],
+                    "steps_below_band": figures["steps_below_band"],
+                    "max_depth_below_band_m": figures["max_depth_below_band_m"],
+                    "unexpected_jaw_events": figures["unexpected_jaw_events"],
+                }
             records.append(record)
     return records
 

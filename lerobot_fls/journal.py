@@ -116,7 +116,9 @@ class CollectionJournal:
             try:
                 fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError as exc:
-                raise JournalError(f"another fls collect is writing {self.path.parent}; wait for it to end") from exc
+                raise JournalError(
+                    f"another fls collect is writing {self.path.parent}; wait for it to end"
+                ) from exc
             yield
 
     def remove(self) -> None:

@@ -16,11 +16,15 @@ from lerobot_fls.env import PegTransferEnv
 
 def _batch_of_one(obs: dict) -> dict:
     """An env observation as a batch of 1, the layout ``preprocess_observation`` reads."""
-    return {"pixels": {name: image[None] for name, image in obs["pixels"].items()}, "agent_pos": obs["agent_pos"][None]}
+    return {
+        "pixels": {name: image[None] for name, image in obs["pixels"].items()},
+        "agent_pos": obs["agent_pos"][None],
+    }
 
 
-def select_action_latency_ms(policy, preprocessor, postprocessor, env: PegTransferEnv, steps: int,
-                             warmup: int = 10) -> np.ndarray:
+def select_action_latency_ms(
+    policy, preprocessor, postprocessor, env: PegTransferEnv, steps: int, warmup: int = 10
+) -> np.ndarray:
     """(steps,) wall time (ms) of each ``select_action`` over a closed-loop rollout at batch 1."""
     obs, _ = env.reset(seed=0, options={"source_peg": 0})
     policy.reset()
@@ -33,14 +37,18 @@ def select_action_latency_ms(policy, preprocessor, postprocessor, env: PegTransf
         if i >= warmup:
             times.append(elapsed * 1e3)
         command = postprocessor(action).squeeze(0).numpy().astype(np.float32)
-        obs, _, terminated, truncated, _ = env.step(np.clip(command, env.action_space.low, env.action_space.high))
+        obs, _, terminated, truncated, _ = env.step(
+            np.clip(command, env.action_space.low, env.action_space.high)
+        )
         if terminated or truncated:
             obs, _ = env.reset(seed=i)
             policy.reset()
     return np.asarray(times)
 
 
-def checkpoint_select_action_ms(policy_path: str, steps: int = 100, torch_threads: int = 1) -> dict[str, float]:
+def checkpoint_select_action_ms(
+    policy_path: str, steps: int = 100, torch_threads: int = 1
+) -> dict[str, float]:
     """``select_action`` at batch 1 of the checkpoint at ``policy_path`` over ``steps`` closed-loop steps
     on ``torch_threads`` threads: mean, median and largest wall time (ms). The mean is the per-step cost
     of policies that plan once per chunk (ACT, Diffusion); the largest, a step that plans."""
@@ -57,5 +65,9 @@ def checkpoint_select_action_ms(policy_path: str, steps: int = 100, torch_thread
     finally:
         torch.set_num_threads(threads)
         env.close()
-    return {"mean_ms": float(times.mean()), "median_ms": float(np.median(times)), "max_ms": float(times.max()),
-            "torch_threads": torch_threads}
+    return {
+        "mean_ms": float(times.mean()),
+        "median_ms": float(np.median(times)),
+        "max_ms": float(times.max()),
+        "torch_threads": torch_threads,
+    }

@@ -33,7 +33,9 @@ class RingGeometry:
     height_m: float = 0.008
     lug_length_m: float = 0.006
     lug_thickness_m: float = 0.002
-    lug_lift_m: float = 0.0004  # lug bottoms sit this far above the wall bottoms: only the walls touch the board
+    lug_lift_m: float = (
+        0.0004  # lug bottoms sit this far above the wall bottoms: only the walls touch the board
+    )
     density_kg_m3: float = 1200.0
 
     @property

@@ -10,8 +10,8 @@ one pointing most nearly at the forceps' port, so that the horizontal jaw axis l
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -53,7 +53,9 @@ def lug_facing_port(physics: FLSPhysics, side: str) -> int:
     return int(np.argmax(radial @ towards_port))
 
 
-def grasp_tip_m(physics: FLSPhysics, side: str, lug: int, params: OracleParams, backoff_m: float = 0.0) -> Vec3:
+def grasp_tip_m(
+    physics: FLSPhysics, side: str, lug: int, params: OracleParams, backoff_m: float = 0.0
+) -> Vec3:
     """Tip goal (3,) that puts arm ``side``'s jaws across ring lug ``lug``, backed off along the shaft by
     ``backoff_m``."""
     lug_centre = physics.ring_lug_centres_m()[lug]
@@ -142,19 +144,31 @@ class ScriptedOracle:
             return retracted[side]
 
         return [
-            _Phase("right_approach", lambda: {"right": self._grasp_tip("right", p.pregrasp_backoff_m)}, (False, False)),
+            _Phase(
+                "right_approach",
+                lambda: {"right": self._grasp_tip("right", p.pregrasp_backoff_m)},
+                (False, False),
+            ),
             _Phase("right_lower", lambda: {"right": self._grasp_tip("right")}, (False, False), slow=True),
             _Phase("right_grasp", lambda: {}, (False, True), wait_steps=p.grip_wait_steps),
-            _Phase("lift", lambda: {"right": self._carry_tip("right", above_source())}, (False, True), slow=True),
+            _Phase(
+                "lift", lambda: {"right": self._carry_tip("right", above_source())}, (False, True), slow=True
+            ),
             _Phase("to_handover", lambda: {"right": self._carry_tip("right", handover)}, (False, True)),
-            _Phase("left_approach", lambda: {"left": self._grasp_tip("left", p.pregrasp_backoff_m)}, (False, True)),
+            _Phase(
+                "left_approach",
+                lambda: {"left": self._grasp_tip("left", p.pregrasp_backoff_m)},
+                (False, True),
+            ),
             _Phase("left_lower", lambda: {"left": self._grasp_tip("left")}, (False, True), slow=True),
             _Phase("left_grasp", lambda: {}, (True, True), wait_steps=p.grip_wait_steps),
             _Phase("right_release", lambda: {}, (True, False), wait_steps=p.grip_wait_steps),
             _Phase("right_retract", lambda: {"right": retract_once("right")}, (True, False)),
             _Phase("right_home", lambda: {"right": home["right"]}, (True, False)),
             _Phase("to_target", lambda: {"left": self._carry_tip("left", above_target)}, (True, False)),
-            _Phase("insert", lambda: {"left": self._carry_tip("left", onto_target)}, (True, False), slow=True),
+            _Phase(
+                "insert", lambda: {"left": self._carry_tip("left", onto_target)}, (True, False), slow=True
+            ),
             _Phase("left_release", lambda: {}, (False, False), wait_steps=p.grip_wait_steps),
             _Phase("left_retract", lambda: {"left": retract_once("left")}, (False, False)),
             _Phase("left_home", lambda: {"left": home["left"]}, (False, False)),
@@ -177,13 +191,17 @@ class ScriptedOracle:
             goals = phase.goals()
             speed = self.params.slow_speed_m_s if phase.slow else self.params.speed_m_s
             max_step = speed * CONTROL_PERIOD_S
-            reached = all(np.linalg.norm(goal - self.env.physics.shaft(side).tip_m) < self.params.reach_tolerance_m
-                          for side, goal in goals.items())
+            reached = all(
+                np.linalg.norm(goal - self.env.physics.shaft(side).tip_m) < self.params.reach_tolerance_m
+                for side, goal in goals.items()
+            )
             if not reached:
                 for side, goal in goals.items():
                     delta = goal - self.command[side]
                     distance = float(np.linalg.norm(delta))
-                    self.command[side] = self.command[side] + delta * min(1.0, max_step / max(distance, 1e-12))
+                    self.command[side] = self.command[side] + delta * min(
+                        1.0, max_step / max(distance, 1e-12)
+                    )
                 break
             self.index += 1
         left, right = self.command["left"], self.command["right"]
@@ -205,15 +223,21 @@ class EpisodeResult:
     overview_frames: list[np.ndarray]
 
 
-def run_oracle_episode(env: PegTransferEnv, seed: int, source_peg: int | None = None, record: bool = False,
-                       max_steps: int = MAX_EPISODE_STEPS, params: OracleParams | None = None) -> EpisodeResult:
+def run_oracle_episode(
+    env: PegTransferEnv,
+    seed: int,
+    source_peg: int | None = None,
+    record: bool = False,
+    max_steps: int = MAX_EPISODE_STEPS,
+    params: OracleParams | None = None,
+) -> EpisodeResult:
     """Reset ``env`` with ``seed`` (and ``source_peg``), run the oracle to the end of the episode."""
     obs, info = env.reset(seed=seed, options=None if source_peg is None else {"source_peg": source_peg})
     oracle = ScriptedOracle(env, params)
     endoscope, overview = [], []
     tip_error = port_error = 0.0
     steps = 0
-    for steps in range(1, max_steps + 1):
+    for steps in range(1, max_steps + 1):  # noqa: B007 (the count is read after the loop)
         if record:
             endoscope.append(obs["pixels"]["endoscope"])
             overview.append(env.render())
@@ -225,5 +249,14 @@ def run_oracle_episode(env: PegTransferEnv, seed: int, source_peg: int | None = 
     if record:
         endoscope.append(obs["pixels"]["endoscope"])
         overview.append(env.render())
-    return EpisodeResult(seed, info["source_peg"], bool(info["is_success"]), int(info["stage"]), steps,
-                         tip_error, port_error, endoscope, overview)
+    return EpisodeResult(
+        seed,
+        info["source_peg"],
+        bool(info["is_success"]),
+        int(info["stage"]),
+        steps,
+        tip_error,
+        port_error,
+        endoscope,
+        overview,
+    )

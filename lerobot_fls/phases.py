@@ -164,7 +164,7 @@ def stillness_counts(u: np.ndarray, condition: TransitionCondition) -> np.ndarra
 def jaw_events(previous_closed: np.ndarray, closed: np.ndarray) -> list[str]:
     """Jaw triggers between two (2,) jaw states, left first; empty if neither jaw changed."""
     events = []
-    for arm, was, now in zip(ARMS, previous_closed, closed):
+    for arm, was, now in zip(ARMS, previous_closed, closed, strict=True):
         if was != now:
             events.append(f"{arm}_jaw_{'closed' if now else 'opened'}")
     return events
@@ -205,15 +205,21 @@ def check_phase_sequence(phases: Sequence[PhaseLike]) -> None:
         raise ValueError("the phase list is empty")
     for position, phase in enumerate(phases):
         if phase.index != position:
-            raise ValueError(f"phase at position {position} has index {phase.index} (phases must be ordered 0, 1, ...)")
+            raise ValueError(
+                f"phase at position {position} has index {phase.index} (phases must be ordered 0, 1, ...)"
+            )
         if phase.trigger not in TRIGGERS:
-            raise ValueError(f"phase {position} has unknown trigger {phase.trigger!r} (known: {', '.join(TRIGGERS)})")
+            raise ValueError(
+                f"phase {position} has unknown trigger {phase.trigger!r} (known: {', '.join(TRIGGERS)})"
+            )
         if (phase.trigger == END) != (position == len(phases) - 1):
             raise ValueError(
                 f"phase {position} has trigger {phase.trigger!r}: {END!r} must end the last phase and only it"
             )
         if phase.start_frame > phase.end_frame:
-            raise ValueError(f"phase {position} starts at frame {phase.start_frame} after it ends ({phase.end_frame})")
+            raise ValueError(
+                f"phase {position} starts at frame {phase.start_frame} after it ends ({phase.end_frame})"
+            )
         expected_start = 0 if position == 0 else phases[position - 1].end_frame
         if phase.start_frame != expected_start:
             raise ValueError(
@@ -247,7 +253,9 @@ class PhaseTracker:
             raise ValueError("expected_triggers is empty: a tracker needs at least one phase")
         for position, trigger in enumerate(triggers):
             if trigger not in TRIGGERS:
-                raise ValueError(f"expected trigger {position} is unknown: {trigger!r} (known: {', '.join(TRIGGERS)})")
+                raise ValueError(
+                    f"expected trigger {position} is unknown: {trigger!r} (known: {', '.join(TRIGGERS)})"
+                )
             if (trigger == END) != (position == len(triggers) - 1):
                 raise ValueError(
                     f"expected trigger {position} is {trigger!r}: {END!r} must be the last and only the last"

@@ -42,7 +42,9 @@ def _look_at_quat(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
     forward /= np.linalg.norm(forward)
     right = np.cross(forward, [0.0, 0.0, 1.0])
     if np.linalg.norm(right) < 1e-6:
-        raise ValueError(f"camera at {pos.tolist()} looks straight along z; tilt it towards {target.tolist()}")
+        raise ValueError(
+            f"camera at {pos.tolist()} looks straight along z; tilt it towards {target.tolist()}"
+        )
     right /= np.linalg.norm(right)
     up = np.cross(right, forward)
     rot = np.column_stack([right, up, -forward])  # camera looks along its -z
@@ -65,15 +67,32 @@ def _add_ring(spec: mujoco.MjSpec, layout: BoardLayout) -> None:
         angle = k * np.pi / 3
         radial = np.array([np.cos(angle), np.sin(angle), 0.0])
         for name, radius, size in (
-            (f"ring_wall{k}", ring.hole_apothem_m + 0.5 * ring.wall_thickness_m,
-             [0.5 * ring.wall_thickness_m, half_side, 0.5 * ring.height_m]),
-            (f"ring_lug{k}", ring.lug_centre_radius_m,
-             [0.5 * ring.lug_length_m, 0.5 * ring.lug_thickness_m, 0.5 * ring.height_m - 0.5 * ring.lug_lift_m]),
+            (
+                f"ring_wall{k}",
+                ring.hole_apothem_m + 0.5 * ring.wall_thickness_m,
+                [0.5 * ring.wall_thickness_m, half_side, 0.5 * ring.height_m],
+            ),
+            (
+                f"ring_lug{k}",
+                ring.lug_centre_radius_m,
+                [
+                    0.5 * ring.lug_length_m,
+                    0.5 * ring.lug_thickness_m,
+                    0.5 * ring.height_m - 0.5 * ring.lug_lift_m,
+                ],
+            ),
         ):
             lift = 0.5 * ring.lug_lift_m if name.startswith("ring_lug") else 0.0
-            body.add_geom(name=name, default=contact, type=mujoco.mjtGeom.mjGEOM_BOX, size=size,
-                          pos=radius * radial + [0.0, 0.0, lift], quat=_yaw_quat(angle),
-                          density=ring.density_kg_m3, material="rubber")
+            body.add_geom(
+                name=name,
+                default=contact,
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=size,
+                pos=radius * radial + [0.0, 0.0, lift],
+                quat=_yaw_quat(angle),
+                density=ring.density_kg_m3,
+                material="rubber",
+            )
 
 
 def _add_pegs(spec: mujoco.MjSpec, layout: BoardLayout) -> None:
@@ -81,14 +100,23 @@ def _add_pegs(spec: mujoco.MjSpec, layout: BoardLayout) -> None:
     contact = spec.find_default("contact")
     for i, (x, y) in enumerate(layout.all_pegs_m):
         spec.worldbody.add_geom(
-            name=f"peg{i}", default=contact, type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[peg.radius_m, 0, 0],
-            fromto=[x, y, peg.radius_m, x, y, peg.height_m - peg.radius_m], material="peg")
+            name=f"peg{i}",
+            default=contact,
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[peg.radius_m, 0, 0],
+            fromto=[x, y, peg.radius_m, x, y, peg.height_m - peg.radius_m],
+            material="peg",
+        )
 
 
 def _add_camera(spec: mujoco.MjSpec, name: str, mount: CameraMount) -> None:
     pos = np.array(mount.pos_m, dtype=float)
-    spec.worldbody.add_camera(name=name, pos=pos, quat=_look_at_quat(pos, np.array(mount.target_m, dtype=float)),
-                              fovy=mount.fovy_deg)
+    spec.worldbody.add_camera(
+        name=name,
+        pos=pos,
+        quat=_look_at_quat(pos, np.array(mount.target_m, dtype=float)),
+        fovy=mount.fovy_deg,
+    )
 
 
 def _add_arm(spec: mujoco.MjSpec, side: str, mount: ArmMount) -> None:
@@ -102,23 +130,46 @@ def _add_arm(spec: mujoco.MjSpec, side: str, mount: ArmMount) -> None:
     prefix = f"{side}/"
     for joint, kp, kv, torque in zip(ARM_JOINTS, ARM_KP, ARM_KV, ARM_TORQUE_LIMIT_NM, strict=True):
         name = prefix + joint
-        spec.add_actuator(name=f"{name}_pos", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT, biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-                          gainprm=[kp] + [0] * 9, biasprm=[0, -kp] + [0] * 8,
-                          forcerange=[-torque, torque], forcelimited=True)
-        spec.add_actuator(name=f"{name}_vel", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT, biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-                          gainprm=[kv] + [0] * 9, biasprm=[0, 0, -kv] + [0] * 7,
-                          forcerange=[-torque, torque], forcelimited=True)
+        spec.add_actuator(
+            name=f"{name}_pos",
+            target=name,
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+            gainprm=[kp] + [0] * 9,
+            biasprm=[0, -kp] + [0] * 8,
+            forcerange=[-torque, torque],
+            forcelimited=True,
+        )
+        spec.add_actuator(
+            name=f"{name}_vel",
+            target=name,
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+            gainprm=[kv] + [0] * 9,
+            biasprm=[0, 0, -kv] + [0] * 7,
+            forcerange=[-torque, torque],
+            forcelimited=True,
+        )
     for jaw in JAW_JOINTS:
         name = prefix + jaw
-        spec.add_actuator(name=f"{name}_pos", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT, biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-                          gainprm=[JAW_KP_N_M] + [0] * 9, biasprm=[0, -JAW_KP_N_M, -JAW_KV_N_S_M] + [0] * 7,
-                          forcerange=[-JAW_FORCE_LIMIT_N, JAW_FORCE_LIMIT_N], forcelimited=True)
-    spec.worldbody.add_site(name=f"{side}_port", pos=list(mount.port_m), size=[0.004, 0, 0],
-                            rgba=[0.2, 0.6, 1.0, 0.6], group=2)
+        spec.add_actuator(
+            name=f"{name}_pos",
+            target=name,
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+            gainprm=[JAW_KP_N_M] + [0] * 9,
+            biasprm=[0, -JAW_KP_N_M, -JAW_KV_N_S_M] + [0] * 7,
+            forcerange=[-JAW_FORCE_LIMIT_N, JAW_FORCE_LIMIT_N],
+            forcelimited=True,
+        )
+    spec.worldbody.add_site(
+        name=f"{side}_port", pos=list(mount.port_m), size=[0.004, 0, 0], rgba=[0.2, 0.6, 1.0, 0.6], group=2
+    )
 
 
-def build_spec(layout: BoardLayout, image_size: tuple[int, int] = (128, 96),
-               render_size: tuple[int, int] = (320, 240)) -> mujoco.MjSpec:
+def build_spec(
+    layout: BoardLayout, image_size: tuple[int, int] = (128, 96), render_size: tuple[int, int] = (320, 240)
+) -> mujoco.MjSpec:
     """The scene as an editable spec; ``image_size`` and ``render_size`` are (width, height) in pixels."""
     spec = mujoco.MjSpec.from_file(asset_path("scene.xml"))
     spec.visual.global_.offwidth = max(image_size[0], render_size[0])
@@ -143,15 +194,25 @@ class ShaftState(NamedTuple):
 class FLSPhysics:
     """Compiled model + data with named accessors for both arms, the ring and the contacts."""
 
-    def __init__(self, layout: BoardLayout, image_size: tuple[int, int] = (128, 96),
-                 render_size: tuple[int, int] = (320, 240)) -> None:
+    def __init__(
+        self,
+        layout: BoardLayout,
+        image_size: tuple[int, int] = (128, 96),
+        render_size: tuple[int, int] = (320, 240),
+    ) -> None:
         self.layout = layout
         self.model = build_spec(layout, image_size, render_size).compile()
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self.arm_qpos_adr = {s: np.array([m.jnt_qposadr[m.joint(f"{s}/{j}").id] for j in ARM_JOINTS]) for s in ARMS}
-        self.arm_dof_adr = {s: np.array([m.jnt_dofadr[m.joint(f"{s}/{j}").id] for j in ARM_JOINTS]) for s in ARMS}
-        self.jaw_qpos_adr = {s: np.array([m.jnt_qposadr[m.joint(f"{s}/{j}").id] for j in JAW_JOINTS]) for s in ARMS}
+        self.arm_qpos_adr = {
+            s: np.array([m.jnt_qposadr[m.joint(f"{s}/{j}").id] for j in ARM_JOINTS]) for s in ARMS
+        }
+        self.arm_dof_adr = {
+            s: np.array([m.jnt_dofadr[m.joint(f"{s}/{j}").id] for j in ARM_JOINTS]) for s in ARMS
+        }
+        self.jaw_qpos_adr = {
+            s: np.array([m.jnt_qposadr[m.joint(f"{s}/{j}").id] for j in JAW_JOINTS]) for s in ARMS
+        }
         self.arm_pos_act = {s: np.array([m.actuator(f"{s}/{j}_pos").id for j in ARM_JOINTS]) for s in ARMS}
         self.arm_vel_act = {s: np.array([m.actuator(f"{s}/{j}_vel").id for j in ARM_JOINTS]) for s in ARMS}
         self.jaw_act = {s: np.array([m.actuator(f"{s}/{j}_pos").id for j in JAW_JOINTS]) for s in ARMS}
@@ -167,11 +228,17 @@ class FLSPhysics:
         # Per geom id: is it a forceps jaw, is it the board or a peg (lookups for the contact-force scan).
         self.is_jaw_geom = np.zeros(m.ngeom, dtype=bool)
         self.is_jaw_geom[list(set().union(*self.jaw_geoms.values()))] = True
-        self.is_board_or_peg_geom = np.array([m.geom(i).name == "board" or m.geom(i).name.startswith("peg")
-                                              for i in range(m.ngeom)])
-        self.link_geoms = {s: frozenset(i for i in range(m.ngeom) if m.geom_contype[i] != 0
-                                        and m.body(m.geom_bodyid[i]).name.startswith(f"{s}/link"))
-                           for s in ARMS}
+        self.is_board_or_peg_geom = np.array(
+            [m.geom(i).name == "board" or m.geom(i).name.startswith("peg") for i in range(m.ngeom)]
+        )
+        self.link_geoms = {
+            s: frozenset(
+                i
+                for i in range(m.ngeom)
+                if m.geom_contype[i] != 0 and m.body(m.geom_bodyid[i]).name.startswith(f"{s}/link")
+            )
+            for s in ARMS
+        }
 
     # --- arms -------------------------------------------------------------------------------
     def arm_qpos(self, side: str) -> np.ndarray:
@@ -195,13 +262,13 @@ class FLSPhysics:
     def ring_pose(self) -> np.ndarray:
         """(7,) ring position (m) and orientation quaternion (w, x, y, z)."""
         adr = self.ring_qpos_adr
-        return self.data.qpos[adr:adr + 7].copy()
+        return self.data.qpos[adr : adr + 7].copy()
 
     def set_ring_pose(self, pos_m: np.ndarray, yaw_rad: float) -> None:
         adr = self.ring_qpos_adr
-        self.data.qpos[adr:adr + 3] = pos_m
-        self.data.qpos[adr + 3:adr + 7] = _yaw_quat(yaw_rad)
-        self.data.qvel[self.ring_dof_adr:self.ring_dof_adr + 6] = 0.0
+        self.data.qpos[adr : adr + 3] = pos_m
+        self.data.qpos[adr + 3 : adr + 7] = _yaw_quat(yaw_rad)
+        self.data.qvel[self.ring_dof_adr : self.ring_dof_adr + 6] = 0.0
 
     def ring_axis(self) -> np.ndarray:
         """(3,) unit axis of the ring (its local z) in the world."""

@@ -69,17 +69,31 @@ def plot_exemplar(
     with mpl.rc_context(STYLE):
         figure = Figure(figsize=(8.0, 7.5), layout="constrained")
         FigureCanvasAgg(figure)
-        z_axes, jaw_axes, speed_axes, count_axes = figure.subplots(4, 1, sharex=True, height_ratios=[3, 1.2, 2, 2])
+        z_axes, jaw_axes, speed_axes, count_axes = figure.subplots(
+            4, 1, sharex=True, height_ratios=[3, 1.2, 2, 2]
+        )
         for row, arm in enumerate(ARMS):
             color = ARM_COLORS[arm]
             z_axes.plot(time_s, heights_mm[:, row], color=color, label=arm)
-            jaw_axes.step(time_s, closed[:, row] + (0.04 if row else -0.04), where="post", color=color, label=arm)
+            jaw_axes.step(
+                time_s, closed[:, row] + (0.04 if row else -0.04), where="post", color=color, label=arm
+            )
             speed_axes.plot(time_s, speeds_cm_s[:, row], color=color, label=arm)
-        speed_axes.axhline(condition.v_stop_m_s * 1e2, color="k", linestyle="--", linewidth=1,
-                           label=f"$v_{{stop}}$ = {condition.v_stop_m_s * 1e2:g} cm/s")
+        speed_axes.axhline(
+            condition.v_stop_m_s * 1e2,
+            color="k",
+            linestyle="--",
+            linewidth=1,
+            label=f"$v_{{stop}}$ = {condition.v_stop_m_s * 1e2:g} cm/s",
+        )
         count_axes.plot(time_s, counts, color="tab:green", label="$N_{stop}$")
-        count_axes.axhline(condition.n_stop, color="k", linestyle="--", linewidth=1,
-                           label=f"$N_{{stop}}^{{thre}}$ = {condition.n_stop}")
+        count_axes.axhline(
+            condition.n_stop,
+            color="k",
+            linestyle="--",
+            linewidth=1,
+            label=f"$N_{{stop}}^{{thre}}$ = {condition.n_stop}",
+        )
 
         z_axes.set_ylabel("$z^{ref}_{forcep}$ (mm)")
         jaw_axes.set_ylabel("$h$")
@@ -94,10 +108,19 @@ def plot_exemplar(
                 axes.axvline(phase.start_frame * condition.dt_s, color="0.4", linewidth=0.8, linestyle=":")
             axes.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
         label_transform = z_axes.get_xaxis_transform()  # x in data (s), y in axes fraction
-        for phase, label in zip(phases, labels):
+        for phase, label in zip(phases, labels, strict=True):
             middle_s = 0.5 * (phase.start_frame + phase.end_frame) * condition.dt_s
-            z_axes.text(middle_s, 1.02, label, transform=label_transform, ha="left", va="bottom", fontsize=8,
-                        rotation=30, rotation_mode="anchor")
+            z_axes.text(
+                middle_s,
+                1.02,
+                label,
+                transform=label_transform,
+                ha="left",
+                va="bottom",
+                fontsize=8,
+                rotation=30,
+                rotation_mode="anchor",
+            )
         figure.suptitle(f"Exemplary demonstration: {len(phases)} phases")
         return _save(figure, path)
 
@@ -125,7 +148,9 @@ def plot_z_trajectories(
         for column, mode in enumerate(modes):
             trajectories = [validate_trajectory(u) for u in trials_by_mode[mode]]
             if len(trajectories) < 2:
-                raise ValueError(f"mode {mode!r} has {len(trajectories)} trial(s); sigma_ave needs at least 2")
+                raise ValueError(
+                    f"mode {mode!r} has {len(trajectories)} trial(s); sigma_ave needs at least 2"
+                )
             heights = [z_ref(u) for u in trajectories]
             grasps = [grasp_frame(u) for u in trajectories]
             spread_mm2 = m2_to_mm2(sigma_ave(heights, grasps))
@@ -138,13 +163,20 @@ def plot_z_trajectories(
             colors = mpl.colormaps["viridis"](np.linspace(0.0, 0.9, len(curves)))
             for row, arm in enumerate(ARMS):
                 axes = grid[row, column]
-                for k, ((time_s, trial), color) in enumerate(zip(curves, colors)):
-                    axes.plot(time_s, trial[:, row] * 1e3, color=color, linewidth=1.0, alpha=0.85,
-                              label=f"trial {k + 1}")
+                for k, ((time_s, trial), color) in enumerate(zip(curves, colors, strict=True)):
+                    axes.plot(
+                        time_s,
+                        trial[:, row] * 1e3,
+                        color=color,
+                        linewidth=1.0,
+                        alpha=0.85,
+                        label=f"trial {k + 1}",
+                    )
                 if align:
                     axes.axvline(0.0, color="k", linestyle="--", linewidth=0.8, label="grasp")
-                axes.set_title(f"{mode}, {arm} arm (K = {len(curves)}): "
-                               f"$\\sigma_{{ave}}$ = {spread_mm2[row]:.2f} mm$^2$")
+                axes.set_title(
+                    f"{mode}, {arm} arm (K = {len(curves)}): $\\sigma_{{ave}}$ = {spread_mm2[row]:.2f} mm$^2$"
+                )
                 if column == 0:
                     axes.set_ylabel(f"{arm} $z^{{ref}}_{{forcep}}$ (mm)")
                 if row == len(ARMS) - 1:

@@ -51,9 +51,12 @@ def _ik_model_xml() -> str:
     spec = mujoco.MjSpec.from_file(asset_path("panda_forceps.xml"))
     forceps = spec.body("forceps")
     virtual = forceps.add_body(name=VIRTUAL_FRAME)
-    virtual.add_joint(name=VIRTUAL_JOINT, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1],
-                      range=list(SHAFT_FROM_FORCEPS_M))
-    virtual.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.001, 0, 0], mass=1e-3, contype=0, conaffinity=0)
+    virtual.add_joint(
+        name=VIRTUAL_JOINT, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1], range=list(SHAFT_FROM_FORCEPS_M)
+    )
+    virtual.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.001, 0, 0], mass=1e-3, contype=0, conaffinity=0
+    )
     spec.compile()
     return spec.to_xml()
 
@@ -65,9 +68,17 @@ class PortIK:
     the world. ``solve`` takes world-frame tip targets.
     """
 
-    def __init__(self, base_pos_m: np.ndarray, base_yaw_rad: float, port_m: np.ndarray,
-                 step_dt_s: float = 0.01, max_iterations: int = 60, tolerance_m: float = 2e-5,
-                 reach_tolerance_m: float = 1e-3, orientation_weight: float = 1e-2) -> None:
+    def __init__(
+        self,
+        base_pos_m: np.ndarray,
+        base_yaw_rad: float,
+        port_m: np.ndarray,
+        step_dt_s: float = 0.01,
+        max_iterations: int = 60,
+        tolerance_m: float = 2e-5,
+        reach_tolerance_m: float = 1e-3,
+        orientation_weight: float = 1e-2,
+    ) -> None:
         self.base_pos_m = np.asarray(base_pos_m, dtype=float)
         c, s = np.cos(base_yaw_rad), np.sin(base_yaw_rad)
         self.base_rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -188,5 +199,10 @@ class PortIK:
         port_error = float(np.linalg.norm(virtual - self.to_base(self.port_m)))
         # Out of reach: still far from the target although the tip no longer gets any closer.
         stuck = np.linalg.norm(previous - start) < 0.1 * self.reach_tolerance_m
-        return IKResult(self.q(), float(self.robot.get_joint(VIRTUAL_JOINT)), tip_error, port_error,
-                        bool(stuck and tip_error > self.reach_tolerance_m))
+        return IKResult(
+            self.q(),
+            float(self.robot.get_joint(VIRTUAL_JOINT)),
+            tip_error,
+            port_error,
+            bool(stuck and tip_error > self.reach_tolerance_m),
+        )

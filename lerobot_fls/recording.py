@@ -25,15 +25,26 @@ from lerobot_fls.task import task_string
 
 FPS = round(1.0 / CONTROL_PERIOD_S)
 IMAGE_KEY = "observation.images.endoscope"
-U_NAMES = ["left_tip_x_m", "left_tip_y_m", "left_tip_z_m", "right_tip_x_m", "right_tip_y_m", "right_tip_z_m",
-           "left_jaw_closed", "right_jaw_closed"]
+U_NAMES = [
+    "left_tip_x_m",
+    "left_tip_y_m",
+    "left_tip_z_m",
+    "right_tip_x_m",
+    "right_tip_y_m",
+    "right_tip_z_m",
+    "left_jaw_closed",
+    "right_jaw_closed",
+]
 ROBOT_TYPE = "fls_dual_panda_forceps"
-VIDEO_CODEC = "h264"  # AV1 (LeRobot's default) is slow to encode on a CPU and unreadable by some OpenCV builds
+VIDEO_CODEC = (
+    "h264"  # AV1 (LeRobot's default) is slow to encode on a CPU and unreadable by some OpenCV builds
+)
 VIDEO_BACKEND = "pyav"  # torchcodec needs a system FFmpeg
 
 
-def dataset_features(image_size: tuple[int, int] = (128, 96),
-                     extra_features: dict[str, dict] | None = None) -> dict[str, dict]:
+def dataset_features(
+    image_size: tuple[int, int] = (128, 96), extra_features: dict[str, dict] | None = None
+) -> dict[str, dict]:
     """LeRobot feature spec; ``image_size`` is (width, height) in pixels."""
     width, height = image_size
     features = {
@@ -48,15 +59,29 @@ def dataset_features(image_size: tuple[int, int] = (128, 96),
 class DemonstrationWriter:
     """Appends episodes to a LeRobotDataset at ``root`` (created, or resumed when ``resume``)."""
 
-    def __init__(self, root: str | Path, repo_id: str, features: dict[str, dict], resume: bool = False) -> None:
+    def __init__(
+        self, root: str | Path, repo_id: str, features: dict[str, dict], resume: bool = False
+    ) -> None:
         encoder = RGBEncoderConfig(vcodec=VIDEO_CODEC)
         if resume:
-            self.dataset = LeRobotDataset.resume(repo_id, root=root, rgb_encoder=encoder, video_backend=VIDEO_BACKEND)
+            self.dataset = LeRobotDataset.resume(
+                repo_id, root=root, rgb_encoder=encoder, video_backend=VIDEO_BACKEND
+            )
         else:
-            self.dataset = LeRobotDataset.create(repo_id, FPS, features, root=root, robot_type=ROBOT_TYPE,
-                                                 use_videos=True, rgb_encoder=encoder, video_backend=VIDEO_BACKEND)
+            self.dataset = LeRobotDataset.create(
+                repo_id,
+                FPS,
+                features,
+                root=root,
+                robot_type=ROBOT_TYPE,
+                use_videos=True,
+                rgb_encoder=encoder,
+                video_backend=VIDEO_BACKEND,
+            )
 
-    def add_step(self, obs: dict[str, Any], action: np.ndarray, task: str, extra: dict[str, Any] | None = None) -> None:
+    def add_step(
+        self, obs: dict[str, Any], action: np.ndarray, task: str, extra: dict[str, Any] | None = None
+    ) -> None:
         """One frame from an env observation (before the step) and the action taken at the step."""
         frame = {
             IMAGE_KEY: obs["pixels"]["endoscope"],
@@ -139,7 +164,9 @@ def load_u_trajectories(root: str | Path, repo_id: str = "local/dataset") -> lis
     Reads only the tabular data (no video decoding).
     """
     dataset = open_dataset(root, repo_id)
-    table = dataset.hf_dataset.select_columns(["episode_index", "observation.state", "action"]).with_format("numpy")
+    table = dataset.hf_dataset.select_columns(["episode_index", "observation.state", "action"]).with_format(
+        "numpy"
+    )
     episodes = np.asarray(table["episode_index"])
     states = np.stack(table["observation.state"])
     actions = np.stack(table["action"])

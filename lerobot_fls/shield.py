@@ -28,8 +28,8 @@ import numpy as np
 
 from lerobot_fls.constraints import ConstraintSet
 from lerobot_fls.errors import FLSError
-from lerobot_fls.phases import PhaseTracker
 from lerobot_fls.haptics import DEVICE_MAX_FORCE_N, HAND_STIFFNESS_N_PER_M
+from lerobot_fls.phases import PhaseTracker
 from lerobot_fls.zstats import Z_INDICES
 
 SHIELD_MODES = ("none", "soft", "hard")
@@ -65,14 +65,19 @@ class ShieldEpisode:
 
     def as_record(self) -> dict:
         """The JSON record of the episode (without the per-step corrections)."""
-        return {"steps_changed": self.steps_changed, "max_correction_m": self.max_correction_m,
-                "steps_below_band": self.steps_below_band, "max_depth_below_band_m": self.max_depth_below_band_m,
-                "unexpected_jaw_events": self.unexpected_jaw_events,
-                "phases_reached": self.phases_reached}
+        return {
+            "steps_changed": self.steps_changed,
+            "max_correction_m": self.max_correction_m,
+            "steps_below_band": self.steps_below_band,
+            "max_depth_below_band_m": self.max_depth_below_band_m,
+            "unexpected_jaw_events": self.unexpected_jaw_events,
+            "phases_reached": self.phases_reached,
+        }
 
 
-def soft_z(z_m: np.ndarray, bounds_m: np.ndarray, k_p_n_per_m: float, k_h_n_per_m: float, max_force_n: float
-           ) -> np.ndarray:
+def soft_z(
+    z_m: np.ndarray, bounds_m: np.ndarray, k_p_n_per_m: float, k_h_n_per_m: float, max_force_n: float
+) -> np.ndarray:
     """(2,) equilibrium heights of the soft mode for policy heights ``z_m`` (2,) and bands ``bounds_m``
     (2, 2) (rows left, right; columns z_min, z_max), all in m."""
     z = np.asarray(z_m, dtype=float)
@@ -87,8 +92,13 @@ def soft_z(z_m: np.ndarray, bounds_m: np.ndarray, k_p_n_per_m: float, k_h_n_per_
 class ConstraintShield:
     """Filters commands u (8,) by the z band of the current phase of ``constraints`` (see the module)."""
 
-    def __init__(self, constraints: ConstraintSet, mode: str = "hard",
-                 k_h_n_per_m: float = HAND_STIFFNESS_N_PER_M, max_force_n: float = DEVICE_MAX_FORCE_N) -> None:
+    def __init__(
+        self,
+        constraints: ConstraintSet,
+        mode: str = "hard",
+        k_h_n_per_m: float = HAND_STIFFNESS_N_PER_M,
+        max_force_n: float = DEVICE_MAX_FORCE_N,
+    ) -> None:
         if mode not in SHIELD_MODES:
             raise ShieldError(f"unknown shield mode {mode!r}; valid modes are {SHIELD_MODES}")
         self.constraints = constraints
@@ -127,7 +137,9 @@ class ConstraintShield:
         step = ShieldStep(command, phase, correction)
         if step.changed:
             self.episode.steps_changed += 1
-            self.episode.max_correction_m = max(self.episode.max_correction_m, float(np.abs(correction).max()))
+            self.episode.max_correction_m = max(
+                self.episode.max_correction_m, float(np.abs(correction).max())
+            )
         return step
 
     def observe(self, executed: np.ndarray, tip_z_m: np.ndarray) -> int:

@@ -65,4 +65,3 @@ def rate_difference(k_a: int, n_a: int, k_b: int, n_b: int, confidence: float = 
     high = d + math.sqrt((a.high - a.value) ** 2 + (b.value - b.low) ** 2)
     _, p_value = fisher_exact([[k_a, n_a - k_a], [k_b, n_b - k_b]], alternative="two-sided")
     return RateDifference(a, b, low, high, float(p_value))
-

@@ -37,7 +37,9 @@ from lerobot_fls.recording import U_NAMES
 
 TREMOR_SMOOTHING = 0.5  # weight of the new sample in the tremor's low-pass filter, per 0.1 s step
 MAX_NUDGE_M = 0.003  # largest lateral correction the surgeon makes after one look
-MAX_GRIP_HEIGHT_FRACTION = 0.8  # jaw tips higher up the ring than this (of its height) make a grasp that slips
+MAX_GRIP_HEIGHT_FRACTION = (
+    0.8  # jaw tips higher up the ring than this (of its height) make a grasp that slips
+)
 
 
 @TeleoperatorConfig.register_subclass("fls_simulated_surgeon")
@@ -80,7 +82,13 @@ class SimulatedSurgeonConfig(TeleoperatorConfig):
     def __post_init__(self) -> None:
         if self.calibration_dir is None:  # nothing to calibrate: keep LeRobot's base class out of $HOME
             self.calibration_dir = private_calibration_dir()
-        positive = ("speed_m_s", "aim_pause_s", "hand_stiffness_n_per_m", "device_time_constant_s", "max_force_n")
+        positive = (
+            "speed_m_s",
+            "aim_pause_s",
+            "hand_stiffness_n_per_m",
+            "device_time_constant_s",
+            "max_force_n",
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
@@ -92,9 +100,18 @@ class SimulatedSurgeonConfig(TeleoperatorConfig):
     @classmethod
     def exemplar(cls, seed: int = 0) -> SimulatedSurgeonConfig:
         """The paper's exemplary demonstration: slow, long pauses, careful in z, no style variation."""
-        return cls(seed=seed, speed_m_s=0.02, speed_spread=0.0, aim_pause_s=3.0, aim_pause_spread_s=0.0,
-                   settle_s=0.4, depth_bias_std_m=0.0003, lateral_noise_std_m=0.0001, carry_height_spread_m=0.0,
-                   approach_backoff_m=(0.018, 0.018))
+        return cls(
+            seed=seed,
+            speed_m_s=0.02,
+            speed_spread=0.0,
+            aim_pause_s=3.0,
+            aim_pause_spread_s=0.0,
+            settle_s=0.4,
+            depth_bias_std_m=0.0003,
+            lateral_noise_std_m=0.0001,
+            carry_height_spread_m=0.0,
+            approach_backoff_m=(0.018, 0.018),
+        )
 
 
 class Intent(NamedTuple):
@@ -172,7 +189,9 @@ class SimulatedSurgeon(Teleoperator):
         self.speed_m_s = cfg.speed_m_s * self.rng.uniform(1 - cfg.speed_spread, 1 + cfg.speed_spread)
         self.carry_height_m = cfg.carry_height_m + self.rng.uniform(-1, 1) * cfg.carry_height_spread_m
         self.device = {side: self.env.tip_target[side].copy() for side in ARMS}
-        self.intent = Intent({side: self.device[side].copy() for side in ARMS}, {side: False for side in ARMS})
+        self.intent = Intent(
+            {side: self.device[side].copy() for side in ARMS}, {side: False for side in ARMS}
+        )
         self.tremor = {side: np.zeros(3) for side in ARMS}
         self.force_z_n = np.zeros(2)
         self.guidance_m = np.zeros(2)
@@ -204,7 +223,9 @@ class SimulatedSurgeon(Teleoperator):
             push_m = 0.0 if self.overriding[side] else self.force_z_n[i] / cfg.hand_stiffness_n_per_m
             self.guidance_m[i] += adoption * (push_m if push_m != 0.0 else -self.guidance_m[i])
             offset = np.array([0.0, 0.0, push_m + self.guidance_m[i]])
-            self.device[side] += alpha * (self.intent.tips[side] + self.tremor[side] + offset - self.device[side])
+            self.device[side] += alpha * (
+                self.intent.tips[side] + self.tremor[side] + offset - self.device[side]
+            )
         jaws = [float(self.intent.jaws[side]) for side in ARMS]
         return np.concatenate([self.device["left"], self.device["right"], jaws]).astype(np.float32)
 
@@ -212,7 +233,9 @@ class SimulatedSurgeon(Teleoperator):
     def _misjudgement(self) -> np.ndarray:
         """(3,) error of one look at the monitor: small laterally, large in depth."""
         cfg = self.config
-        return np.array([*self.rng.normal(0.0, cfg.lateral_noise_std_m, 2), self.rng.normal(0.0, cfg.depth_bias_std_m)])
+        return np.array(
+            [*self.rng.normal(0.0, cfg.lateral_noise_std_m, 2), self.rng.normal(0.0, cfg.depth_bias_std_m)]
+        )
 
     def _grip_height_m(self, side: str) -> float:
         """Height of ``side``'s jaw tips above the ring's bottom face, along the ring's axis (m)."""
@@ -254,8 +277,9 @@ class SimulatedSurgeon(Teleoperator):
         yield self.intent
         yield from self._pause(self.config.settle_s)
 
-    def _align_over(self, side: str, peg_xy_m: np.ndarray, looks: int = 3, tolerance_m: float = 0.0004
-                    ) -> Iterator[Intent]:
+    def _align_over(
+        self, side: str, peg_xy_m: np.ndarray, looks: int = 3, tolerance_m: float = 0.0004
+    ) -> Iterator[Intent]:
         """Look, and nudge the held ring over the peg laterally (at most ``MAX_NUDGE_M`` a look), until it
         looks centred; a ring that is no longer held ends the demonstration as failed."""
         for _ in range(looks):
@@ -282,11 +306,15 @@ class SimulatedSurgeon(Teleoperator):
             backoff = self.rng.uniform(*cfg.approach_backoff_m)
             yield from self._move({side: grasp_tip_m(physics, side, lug, self.geometry, backoff) + error})
             yield from self._aim_pause()
-            yield from self._move({side: grasp_tip_m(physics, side, lug, self.geometry) + error}, 0.5 * self.speed_m_s)
+            yield from self._move(
+                {side: grasp_tip_m(physics, side, lug, self.geometry) + error}, 0.5 * self.speed_m_s
+            )
             yield from self._set_jaw(side, True)
             if side == "right":  # lift a little and look whether the ring came along
                 ring_z = physics.ring_pose()[2]
-                yield from self._move({side: self.intent.tips[side] + [0.0, 0.0, 0.006]}, 0.5 * self.speed_m_s)
+                yield from self._move(
+                    {side: self.intent.tips[side] + [0.0, 0.0, 0.006]}, 0.5 * self.speed_m_s
+                )
                 taken = physics.ring_pose()[2] > ring_z + 0.003 and self._holds(side)
             else:
                 taken = self._holds(side)
@@ -321,7 +349,9 @@ class SimulatedSurgeon(Teleoperator):
             yield from self._grasp("right")
             if self.failed:
                 return
-            yield from self._move({"right": carry_tip_m(physics, "right", clear_of_peg) + self._misjudgement()})
+            yield from self._move(
+                {"right": carry_tip_m(physics, "right", clear_of_peg) + self._misjudgement()}
+            )
         handover = np.array([*geometry.handover_xy_m, self.carry_height_m])
         yield from self._move({"right": carry_tip_m(physics, "right", handover) + self._misjudgement()})
         yield from self._aim_pause()
@@ -332,8 +362,9 @@ class SimulatedSurgeon(Teleoperator):
         target = np.asarray(layout.target_peg_m)
         above_target = np.array([*target, layout.peg.height_m + geometry.above_peg_clearance_m + half_height])
         right_back = retract_tip_m(physics, "right", geometry.pregrasp_backoff_m)
-        yield from self._move({"right": right_back, "left": carry_tip_m(physics, "left", above_target)
-                               + self._misjudgement()})
+        yield from self._move(
+            {"right": right_back, "left": carry_tip_m(physics, "left", above_target) + self._misjudgement()}
+        )
         yield from self._aim_pause()
         yield from self._align_over("left", target)
         if self.failed:
@@ -342,8 +373,10 @@ class SimulatedSurgeon(Teleoperator):
         threaded = np.array([*target, layout.peg.height_m - 0.002 + half_height])
         onto_target = np.array([*target, geometry.release_bottom_m + half_height])
         for goal in (threaded, onto_target):
-            yield from self._move({"left": carry_tip_m(physics, "left", goal) + self._misjudgement() * [0, 0, 1]},
-                                  0.5 * self.speed_m_s)
+            yield from self._move(
+                {"left": carry_tip_m(physics, "left", goal) + self._misjudgement() * [0, 0, 1]},
+                0.5 * self.speed_m_s,
+            )
             yield from self._align_over("left", target)
             if self.failed:
                 return

@@ -25,7 +25,9 @@ def write_mp4(path: str | Path, frames: Sequence[np.ndarray], fps: int) -> Path:
         stream.width, stream.height, stream.pix_fmt = even_w, even_h, "yuv420p"
         for frame in frames:
             if frame.shape != (height, width, 3) or frame.dtype != np.uint8:
-                raise ValueError(f"frame of shape {frame.shape} {frame.dtype}, expected {(height, width, 3)} uint8")
+                raise ValueError(
+                    f"frame of shape {frame.shape} {frame.dtype}, expected {(height, width, 3)} uint8"
+                )
             padded = np.pad(frame, ((0, even_h - height), (0, even_w - width), (0, 0)), mode="edge")
             container.mux(stream.encode(av.VideoFrame.from_ndarray(padded, format="rgb24")))
         container.mux(stream.encode())

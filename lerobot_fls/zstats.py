@@ -45,10 +45,12 @@ def align_at(trials: Sequence[np.ndarray], grasp_frames: Sequence[int]) -> np.nd
     so every trial has data; the grasp is at index ``min(grasp_frames)`` of the result.
     """
     if len(trials) == 0 or len(trials) != len(grasp_frames):
-        raise ValueError(f"need one grasp frame per trial and at least one trial, got {len(trials)} trials "
-                         f"and {len(grasp_frames)} grasp frames")
+        raise ValueError(
+            f"need one grasp frame per trial and at least one trial, got {len(trials)} trials "
+            f"and {len(grasp_frames)} grasp frames"
+        )
     arrays = []
-    for k, (trial, frame) in enumerate(zip(trials, grasp_frames)):
+    for k, (trial, frame) in enumerate(zip(trials, grasp_frames, strict=True)):
         trial = np.asarray(trial, dtype=float)
         if trial.ndim != 2 or trial.shape[1] != 2 or not np.all(np.isfinite(trial)):
             raise ValueError(f"trial {k} must be a finite (T, 2) array of z_ref, got shape {trial.shape}")
@@ -56,8 +58,10 @@ def align_at(trials: Sequence[np.ndarray], grasp_frames: Sequence[int]) -> np.nd
             raise ValueError(f"trial {k}: grasp frame {frame} outside [0, {trial.shape[0] - 1}]")
         arrays.append(trial)
     before = min(grasp_frames)
-    after = min(trial.shape[0] - frame for trial, frame in zip(arrays, grasp_frames))
-    return np.stack([trial[frame - before: frame + after] for trial, frame in zip(arrays, grasp_frames)])
+    after = min(trial.shape[0] - frame for trial, frame in zip(arrays, grasp_frames, strict=True))
+    return np.stack(
+        [trial[frame - before : frame + after] for trial, frame in zip(arrays, grasp_frames, strict=True)]
+    )
 
 
 def sigma_ave(trials: Sequence[np.ndarray], grasp_frames: Sequence[int]) -> np.ndarray:

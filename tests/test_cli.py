@@ -21,8 +21,16 @@ def test_fls_oracle_prints_success_per_source_peg(tmp_path, capsys):
 
 def test_fls_demo_runs_the_pipeline(tmp_path):
     assert main(["demo", "--out", str(tmp_path), "--episodes", "1", "--episodes-per-peg", "1"]) == 0
-    for name in ("constraints.json", "constraints.png", "sigma_ave.md", "sigma_ave.json", "z_trajectories.png",
-                 "z_trajectories.pdf", "datasets/constrained/meta/info.json", "datasets/normal/meta/info.json"):
+    for name in (
+        "constraints.json",
+        "constraints.png",
+        "sigma_ave.md",
+        "sigma_ave.json",
+        "z_trajectories.png",
+        "z_trajectories.pdf",
+        "datasets/constrained/meta/info.json",
+        "datasets/normal/meta/info.json",
+    ):
         assert (tmp_path / name).stat().st_size > 0, name
     table = (tmp_path / "sigma_ave.md").read_text()
     assert "| Constrained |" in table and "| Normal |" in table
@@ -41,7 +49,9 @@ def test_fls_demo_runs_the_pipeline(tmp_path):
     assert main(["demo", "--out", str(tmp_path), "--episodes", "1", "--episodes-per-peg", "1"]) == 0
     assert note.read_text() == "mine"
     assert {mode: dataset_hash(tmp_path / "datasets" / mode) for mode in hashes} == hashes
-    edited = (tmp_path / "constraints.json").read_text().replace('"k_p_n_per_m": 300.0', '"k_p_n_per_m": 250.0')
+    edited = (
+        (tmp_path / "constraints.json").read_text().replace('"k_p_n_per_m": 300.0', '"k_p_n_per_m": 250.0')
+    )
     (tmp_path / "constraints.json").write_text(edited)
     assert main(["demo", "--out", str(tmp_path), "--episodes", "1", "--episodes-per-peg", "1"]) == 2
     assert (tmp_path / "constraints.json").read_text() == edited

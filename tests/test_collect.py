@@ -26,8 +26,17 @@ from lerobot_fls.recording import IMAGE_KEY, VIDEO_BACKEND, load_u_trajectories
 def test_exemplar_splits_into_the_documented_phases(exemplar):
     path, constraint_set, u = exemplar
     assert [p.name for p in constraint_set.phases] == list(EXEMPLAR_PHASE_NAMES)
-    assert constraint_set.expected_triggers == ("still", "right_jaw_closed", "still", "still", "left_jaw_closed",
-                                                "right_jaw_opened", "still", "left_jaw_opened", "end")
+    assert constraint_set.expected_triggers == (
+        "still",
+        "right_jaw_closed",
+        "still",
+        "still",
+        "left_jaw_closed",
+        "right_jaw_opened",
+        "still",
+        "left_jaw_opened",
+        "end",
+    )
     assert ConstraintSet.load(path).to_json_dict() == constraint_set.to_json_dict()
     assert path.with_suffix(".png").stat().st_size > 10_000
     lower = constraint_set.phases[1].z_bounds_m[1]  # right arm while lowering to the grasp
@@ -51,8 +60,9 @@ def test_collection_writes_a_lerobot_dataset_with_phases_bounds_and_forces(tmp_p
     phases = np.asarray(table["phase"]).reshape(-1)
     assert phases.min() == 0 and phases.max() == len(constraints.phases) - 1
     bounds = np.stack(table["z_bounds"])
-    np.testing.assert_allclose(bounds, np.stack([constraints.bounds_for(int(p)).reshape(4) for p in phases]),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        bounds, np.stack([constraints.bounds_for(int(p)).reshape(4) for p in phases]), atol=1e-6
+    )
     forces = np.stack(table["feedback_force_z"])
     assert np.abs(forces).max() > 0.05, "constrained collection must push the surgeon at some point"
     sidecar = json.loads((tmp_path / "constrained" / SIDECAR).read_text())
@@ -77,8 +87,16 @@ def test_stats_and_push_dry_run_read_a_collected_dataset(tmp_path, exemplar, cap
     for name in (SIDECAR, "README.md", "meta/info.json", "data/", "videos/"):
         assert name in listed, name
     card = listed.split("then the dataset card (README.md), last:\n", 1)[1]
-    for part in ("task_categories:\n- robotics", "configs:", "- lerobot-fls", "**someone/fls**", "### How it was made",
-                 "### Simulation, and its limits", "kawaharazuka2024fls", "right_lower_grasp"):
+    for part in (
+        "task_categories:\n- robotics",
+        "configs:",
+        "- lerobot-fls",
+        "**someone/fls**",
+        "### How it was made",
+        "### Simulation, and its limits",
+        "kawaharazuka2024fls",
+        "right_lower_grasp",
+    ):
         assert part in card, part
     push_with_a_fake_hub(root, card, capsys)
 
@@ -96,10 +114,28 @@ def test_fls_commands_say_what_a_lerobot_dataset_edit_left_behind(tmp_path, exem
 
     _collect(tmp_path, exemplar[1], "normal", "source", episodes_per_peg=1, seed=3)
     edited = tmp_path / "edited"
-    subprocess.run([sys.executable, "-m", "lerobot.scripts.lerobot_edit_dataset", "--repo_id", "local/source",
-                    "--root", str(tmp_path / "source"), "--new_repo_id", "local/edited", "--new_root", str(edited),
-                    "--operation.type", "delete_episodes", "--operation.episode_indices", "[1]"],
-                   check=True, capture_output=True, timeout=300)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lerobot.scripts.lerobot_edit_dataset",
+            "--repo_id",
+            "local/source",
+            "--root",
+            str(tmp_path / "source"),
+            "--new_repo_id",
+            "local/edited",
+            "--new_root",
+            str(edited),
+            "--operation.type",
+            "delete_episodes",
+            "--operation.episode_indices",
+            "[1]",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
     assert main(["stats", "--root", str(edited), "--json", str(tmp_path / "stats.json")]) == 0
     assert json.loads((tmp_path / "stats.json").read_text())[str(edited)]["episodes"] == 2
     assert "dropped by a LeRobot dataset edit" in capsys.readouterr().err
@@ -113,8 +149,28 @@ def test_a_source_peg_left_short_exits_1_naming_it_and_keeps_what_was_collected(
     path, _, _ = exemplar
     root = tmp_path / "short"
     # With one attempt per slot, seed 3's demonstration from source peg 0 fails.
-    assert main(["collect", "--mode", "normal", "--constraints", str(path), "--root", str(root), "--repo-id",
-                 "local/short", "--episodes-per-peg", "1", "--seed", "3", "--max-attempts", "1"]) == 1
+    assert (
+        main(
+            [
+                "collect",
+                "--mode",
+                "normal",
+                "--constraints",
+                str(path),
+                "--root",
+                str(root),
+                "--repo-id",
+                "local/short",
+                "--episodes-per-peg",
+                "1",
+                "--seed",
+                "3",
+                "--max-attempts",
+                "1",
+            ]
+        )
+        == 1
+    )
     assert "source peg(s) {'0': 1}" in capsys.readouterr().err
     assert LeRobotDataset("local/short", root=root, video_backend=VIDEO_BACKEND).num_episodes == 2
 
@@ -131,17 +187,23 @@ def test_push_dry_run_and_stats_refuse_a_root_without_a_readable_dataset(tmp_pat
         (tmp_path / "made").rename(root)
         for parquet in (root / "data").rglob("*.parquet"):
             parquet.write_bytes(b"")
-    for command in (["push", "--root", str(root), "--repo-id", "someone/fls", "--dry-run"], ["stats", "--root", str(root)]):
+    for command in (
+        ["push", "--root", str(root), "--repo-id", "someone/fls", "--dry-run"],
+        ["stats", "--root", str(root)],
+    ):
         assert main(command) == 2
         error = capsys.readouterr().err
         assert f"no {'readable ' if broken == 'no_data' else ''}LeRobot dataset at {root}" in error, error
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda d: d["phases"][0]["z_bounds_m"].update(left=[4.0, 5.0]), "leaves the tips' workspace"),
-    (lambda d: d["phases"][1]["z_bounds_m"].update(right=[-0.02, 0.01]), "leaves the tips' workspace"),
-    (lambda d: d.update(k_p_n_per_m=1e300), "stiffer than the haptic device"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda d: d["phases"][0]["z_bounds_m"].update(left=[4.0, 5.0]), "leaves the tips' workspace"),
+        (lambda d: d["phases"][1]["z_bounds_m"].update(right=[-0.02, 0.01]), "leaves the tips' workspace"),
+        (lambda d: d.update(k_p_n_per_m=1e300), "stiffer than the haptic device"),
+    ],
+)
 def test_implausible_constraints_are_refused_before_anything_is_written(tmp_path, exemplar, change, message):
     _, constraints, _ = exemplar
     document = constraints.to_json_dict()
@@ -162,7 +224,9 @@ def push_with_a_fake_hub(root, dry_run_card, capsys):
     calls = []
     fake = {
         "create_repo": lambda self, repo_id, **kw: calls.append(("create_repo", repo_id)),
-        "upload_folder": lambda self, **kw: calls.append(("upload_folder", kw["repo_id"], kw["ignore_patterns"])),
+        "upload_folder": lambda self, **kw: calls.append(
+            ("upload_folder", kw["repo_id"], kw["ignore_patterns"])
+        ),
         "create_tag": lambda self, repo_id, **kw: calls.append(("create_tag", repo_id)),
         "delete_tag": lambda self, repo_id, **kw: None,
     }
@@ -170,8 +234,13 @@ def push_with_a_fake_hub(root, dry_run_card, capsys):
         for name, method in fake.items():
             patch.setattr(huggingface_hub.HfApi, name, method)
         patch.setattr(repocard.RepoCard, "validate", lambda self, repo_type=None: None)
-        patch.setattr(repocard, "upload_file", lambda path_or_fileobj, path_in_repo, repo_id, **kw: calls.append(
-            ("upload_file", path_in_repo, repo_id, Path(path_or_fileobj).read_text())))
+        patch.setattr(
+            repocard,
+            "upload_file",
+            lambda path_or_fileobj, path_in_repo, repo_id, **kw: calls.append(
+                ("upload_file", path_in_repo, repo_id, Path(path_or_fileobj).read_text())
+            ),
+        )
         assert main(["push", "--root", str(root), "--repo-id", "someone/fls"]) == 0
     assert "pushed" in capsys.readouterr().out
     assert [c[0] for c in calls] == ["create_repo", "upload_folder", "upload_file", "create_tag"]
@@ -190,7 +259,9 @@ def test_normal_collection_applies_no_force_and_is_deterministic(tmp_path, exemp
         dataset = LeRobotDataset(f"local/{name}", root=tmp_path / name, video_backend=VIDEO_BACKEND)
         table = dataset.hf_dataset.with_format("numpy")
         assert np.all(np.stack(table["feedback_force_z"]) == 0.0)
-        runs.append((load_u_trajectories(tmp_path / name), torch.stack([dataset[i][IMAGE_KEY] for i in (0, 50)])))
+        runs.append(
+            (load_u_trajectories(tmp_path / name), torch.stack([dataset[i][IMAGE_KEY] for i in (0, 50)]))
+        )
     (u_a, images_a), (u_b, images_b) = runs
     for a, b in zip(u_a, u_b, strict=True):
         np.testing.assert_array_equal(a, b)
@@ -232,9 +303,25 @@ def test_malformed_constraints_file_is_a_clear_error_and_writes_nothing(tmp_path
     bad = tmp_path / "constraints.json"
     bad.write_text('{"format": "lerobot_fls.constraints", "version": 1, "phases": []}')
     root = tmp_path / "dataset"
-    result = subprocess.run([sys.executable, "-m", "lerobot_fls.cli", "collect", "--mode", "normal",
-                             "--constraints", str(bad), "--root", str(root), "--repo-id", "local/x"],
-                            capture_output=True, text=True, timeout=300)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lerobot_fls.cli",
+            "collect",
+            "--mode",
+            "normal",
+            "--constraints",
+            str(bad),
+            "--root",
+            str(root),
+            "--repo-id",
+            "local/x",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 2
     assert "constraints.json" in result.stderr and "transition_condition" in result.stderr
     assert "Traceback" not in result.stderr
@@ -246,9 +333,26 @@ def test_malformed_constraints_file_is_a_clear_error_and_writes_nothing(tmp_path
 def test_sigterm_keeps_every_finished_episode_and_says_how_to_resume(tmp_path, exemplar):
     path, _, _ = exemplar
     root = tmp_path / "interrupted"
-    process = subprocess.Popen([sys.executable, "-m", "lerobot_fls.cli", "collect", "--mode", "normal",
-                                "--constraints", str(path), "--root", str(root), "--repo-id", "local/interrupted",
-                                "--seed", "1"], stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "lerobot_fls.cli",
+            "collect",
+            "--mode",
+            "normal",
+            "--constraints",
+            str(path),
+            "--root",
+            str(root),
+            "--repo-id",
+            "local/interrupted",
+            "--seed",
+            "1",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         records = journal_path(root) / "attempts"
         for _ in range(600):  # wait until two attempts are journaled, then stop it mid-episode

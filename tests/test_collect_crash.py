@@ -27,8 +27,16 @@ def _fingerprint(root):
 
 
 def _collect(constraints, root, resume=False):
-    return collect(PROTOCOL["mode"], constraints, root, "local/x", episodes_per_peg=PROTOCOL["episodes_per_peg"],
-                   seed=PROTOCOL["seed"], resume=resume, progress=False)
+    return collect(
+        PROTOCOL["mode"],
+        constraints,
+        root,
+        "local/x",
+        episodes_per_peg=PROTOCOL["episodes_per_peg"],
+        seed=PROTOCOL["seed"],
+        resume=resume,
+        progress=False,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -42,9 +50,24 @@ def reference(exemplar, tmp_path_factory):
 
 
 def _cli(constraints_path, root, resume=False):
-    return [sys.executable, "-m", "lerobot_fls.cli", "collect", "--mode", PROTOCOL["mode"], "--constraints",
-            str(constraints_path), "--root", str(root), "--repo-id", "local/x", "--episodes-per-peg",
-            str(PROTOCOL["episodes_per_peg"]), "--seed", str(PROTOCOL["seed"])] + (["--resume"] if resume else [])
+    return [
+        sys.executable,
+        "-m",
+        "lerobot_fls.cli",
+        "collect",
+        "--mode",
+        PROTOCOL["mode"],
+        "--constraints",
+        str(constraints_path),
+        "--root",
+        str(root),
+        "--repo-id",
+        "local/x",
+        "--episodes-per-peg",
+        str(PROTOCOL["episodes_per_peg"]),
+        "--seed",
+        str(PROTOCOL["seed"]),
+    ] + (["--resume"] if resume else [])
 
 
 def _kill_after(command, seconds):
@@ -86,6 +109,7 @@ def _failing_after(calls_before_failure, function):
         if calls["n"] > calls_before_failure:
             raise OSError(errno.ENOSPC, "No space left on device")
         return function(*args, **kwargs)
+
     return wrapped
 
 
@@ -99,7 +123,9 @@ def _half_write_then_fail(path, write):
 
 
 @pytest.mark.parametrize("failure", ["journal_write_1", "journal_write_4", "dataset_build"])
-def test_disk_full_at_a_write_loses_no_finished_demonstration(exemplar, reference, tmp_path, monkeypatch, failure):
+def test_disk_full_at_a_write_loses_no_finished_demonstration(
+    exemplar, reference, tmp_path, monkeypatch, failure
+):
     _, constraints, _ = exemplar
     expected, _ = reference
     root = tmp_path / "dataset"
@@ -111,10 +137,12 @@ def test_disk_full_at_a_write_loses_no_finished_demonstration(exemplar, referenc
         def flaky(path, write):
             calls["n"] += 1
             return healthy(path, write) if calls["n"] <= allowed else _half_write_then_fail(path, write)
+
         monkeypatch.setattr(journal_module, "write_atomic", flaky)
     else:  # the journal is whole; the disk fills while the LeRobotDataset is encoded
-        monkeypatch.setattr(DemonstrationWriter, "add_episode",
-                            _failing_after(1, DemonstrationWriter.add_episode))
+        monkeypatch.setattr(
+            DemonstrationWriter, "add_episode", _failing_after(1, DemonstrationWriter.add_episode)
+        )
     with pytest.raises(OSError, match="No space left"):
         _collect(constraints, root)
     monkeypatch.undo()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import itertools
 import json
 from pathlib import Path
 
@@ -26,7 +27,9 @@ from lerobot_fls.phases import END, RIGHT_JAW_CLOSED, STILL, Phase, TransitionCo
 CONDITION = TransitionCondition(v_stop_m_s=0.01, n_stop=3, dt_s=0.1)
 
 
-def heights_to_u(z_left_m: list[float], z_right_m: list[float], right_jaw: list[int] | None = None) -> np.ndarray:
+def heights_to_u(
+    z_left_m: list[float], z_right_m: list[float], right_jaw: list[int] | None = None
+) -> np.ndarray:
     """u (T, 8) with the given tip heights (x, y = 0) and jaw commands (left open)."""
     u = np.zeros((len(z_left_m), 8))
     u[:, 2], u[:, 5] = z_left_m, z_right_m
@@ -37,11 +40,39 @@ def heights_to_u(z_left_m: list[float], z_right_m: list[float], right_jaw: list[
 
 # Right tip: down 0.10 -> 0.09 m (frames 0-5), rest (6-9), grasp at 10, lift with an overshoot to 0.12 m
 # and back to 0.10 (11-18), rest (19-22). Left tip wanders between 0.05 and 0.06 m in phase 2.
-Z_RIGHT = [0.10, 0.098, 0.096, 0.094, 0.092, 0.09, 0.09, 0.09, 0.09, 0.09, 0.09,
-           0.095, 0.10, 0.105, 0.11, 0.115, 0.12, 0.11, 0.10, 0.10, 0.10, 0.10, 0.10]
+Z_RIGHT = [
+    0.10,
+    0.098,
+    0.096,
+    0.094,
+    0.092,
+    0.09,
+    0.09,
+    0.09,
+    0.09,
+    0.09,
+    0.09,
+    0.095,
+    0.10,
+    0.105,
+    0.11,
+    0.115,
+    0.12,
+    0.11,
+    0.10,
+    0.10,
+    0.10,
+    0.10,
+    0.10,
+]
 Z_LEFT = [0.05] * 11 + [0.0501, 0.06, 0.06, 0.06, 0.06, 0.06, 0.0501] + [0.05] * 5
 EXEMPLAR = heights_to_u(Z_LEFT, Z_RIGHT, right_jaw=[0] * 10 + [1] * 13)
-PHASES = [Phase(0, 0, 8, STILL), Phase(1, 8, 10, RIGHT_JAW_CLOSED), Phase(2, 10, 21, STILL), Phase(3, 21, 22, END)]
+PHASES = [
+    Phase(0, 0, 8, STILL),
+    Phase(1, 8, 10, RIGHT_JAW_CLOSED),
+    Phase(2, 10, 21, STILL),
+    Phase(3, 21, 22, END),
+]
 
 
 def make_set(**overrides: object) -> ConstraintSet:
@@ -62,12 +93,16 @@ def test_segment_finds_the_hand_made_phases() -> None:
 def test_bounds_come_from_the_start_and_end_frames_only() -> None:
     constraints = extract_constraints(EXEMPLAR, PHASES)
     bounds = np.array([c.z_bounds_m for c in constraints])
-    np.testing.assert_allclose(bounds[:, 0], [[0.05, 0.05]] * 4)  # the left wander in phase 2 does not widen it
+    np.testing.assert_allclose(
+        bounds[:, 0], [[0.05, 0.05]] * 4
+    )  # the left wander in phase 2 does not widen it
     # nor does the right tip's overshoot to 0.12 m in phase 2
     np.testing.assert_allclose(bounds[:, 1], [[0.09, 0.10], [0.09, 0.09], [0.09, 0.10], [0.10, 0.10]])
     assert [(c.index, c.name, c.trigger, c.start_frame, c.end_frame) for c in constraints] == [
-        (0, "phase 0", STILL, 0, 8), (1, "phase 1", RIGHT_JAW_CLOSED, 8, 10),
-        (2, "phase 2", STILL, 10, 21), (3, "phase 3", END, 21, 22),
+        (0, "phase 0", STILL, 0, 8),
+        (1, "phase 1", RIGHT_JAW_CLOSED, 8, 10),
+        (2, "phase 2", STILL, 10, 21),
+        (3, "phase 3", END, 21, 22),
     ]
 
 
@@ -108,15 +143,20 @@ def exemplars(draw: st.DrawFn) -> tuple[np.ndarray, list[Phase], float]:
     heights = draw(arrays(float, (n_frames, 2), elements=st.floats(-0.1, 0.2)))
     cuts = sorted(draw(st.sets(st.integers(1, n_frames - 2), max_size=5)) if n_frames > 2 else set())
     edges = [0, *cuts, n_frames - 1]
-    phases = [Phase(i, a, b, END if i == len(edges) - 2 else STILL) for i, (a, b) in enumerate(zip(edges, edges[1:]))]
+    phases = [
+        Phase(i, a, b, END if i == len(edges) - 2 else STILL)
+        for i, (a, b) in enumerate(itertools.pairwise(edges))
+    ]
     return heights_to_u(heights[:, 0], heights[:, 1]), phases, draw(st.floats(0.0, 0.01))
 
 
 @settings(max_examples=100, deadline=None)
 @given(exemplars())
-def test_bounds_contain_the_phase_ends_and_are_ordered(exemplar: tuple[np.ndarray, list[Phase], float]) -> None:
+def test_bounds_contain_the_phase_ends_and_are_ordered(
+    exemplar: tuple[np.ndarray, list[Phase], float],
+) -> None:
     u, phases, margin_m = exemplar
-    for phase, constraint in zip(phases, extract_constraints(u, phases, margin_m=margin_m)):
+    for phase, constraint in zip(phases, extract_constraints(u, phases, margin_m=margin_m), strict=True):
         z_min, z_max = constraint.z_bounds_m[:, 0], constraint.z_bounds_m[:, 1]
         assert np.all(z_min <= z_max)
         for frame in (phase.start_frame, phase.end_frame):
@@ -131,7 +171,9 @@ def test_feedback_force_is_the_papers_proportional_law() -> None:
     np.testing.assert_allclose(feedback_force(np.array([0.03, 0.03]), bounds, 100.0), [0.0, 0.0])
     np.testing.assert_allclose(feedback_force(np.array([0.01, 0.04]), bounds, 100.0), [1.0, -1.0])
     np.testing.assert_allclose(feedback_force(np.array([0.07, 0.0]), bounds, 100.0), [-2.0, 3.0])
-    np.testing.assert_allclose(feedback_force(np.array([0.07, 0.0]), bounds, 100.0, max_force_n=2.5), [-2.0, 2.5])
+    np.testing.assert_allclose(
+        feedback_force(np.array([0.07, 0.0]), bounds, 100.0, max_force_n=2.5), [-2.0, 2.5]
+    )
 
 
 def test_feedback_force_broadcasts_over_a_trajectory() -> None:
@@ -161,7 +203,9 @@ def test_feedback_force_rejects_bad_arguments(arguments: tuple, message: str) ->
     width=st.floats(0.0, 1.0),
     k_p=st.floats(1.0, 1e4),
 )
-def test_feedback_force_is_zero_inside_and_restoring_outside(z: float, z_min: float, width: float, k_p: float) -> None:
+def test_feedback_force_is_zero_inside_and_restoring_outside(
+    z: float, z_min: float, width: float, k_p: float
+) -> None:
     z_max = z_min + width
     force = feedback_force(np.array([z, z]), np.array([[z_min, z_max], [z_min, z_max]]), k_p)
     assert force[0] == force[1]
@@ -171,7 +215,9 @@ def test_feedback_force_is_zero_inside_and_restoring_outside(z: float, z_min: fl
         distance = z_min - z if z < z_min else z - z_max
         assert np.sign(force[0]) == (1.0 if z < z_min else -1.0)
         assert force[0] == pytest.approx(np.sign(force[0]) * k_p * distance)
-    limited = feedback_force(np.array([z, z]), np.array([[z_min, z_max], [z_min, z_max]]), k_p, max_force_n=5.0)
+    limited = feedback_force(
+        np.array([z, z]), np.array([[z_min, z_max], [z_min, z_max]]), k_p, max_force_n=5.0
+    )
     assert np.all(np.abs(limited) <= 5.0) and np.all(np.sign(limited) == np.sign(force))
 
 
@@ -276,8 +322,12 @@ BAD_FILES = [
 ]
 
 
-@pytest.mark.parametrize("dotted, value, message", BAD_FILES, ids=[f"{d}={v!r}"[:40] for d, v, _ in BAD_FILES])
-def test_load_names_the_file_and_the_problem(tmp_path: Path, dotted: str, value: object, message: str) -> None:
+@pytest.mark.parametrize(
+    "dotted, value, message", BAD_FILES, ids=[f"{d}={v!r}"[:40] for d, v, _ in BAD_FILES]
+)
+def test_load_names_the_file_and_the_problem(
+    tmp_path: Path, dotted: str, value: object, message: str
+) -> None:
     document = copy.deepcopy(make_set().to_json_dict())
     if value is DELETE:
         _delete(document, dotted)
@@ -309,8 +359,11 @@ def test_load_rejects_files_that_are_not_constraint_json(tmp_path: Path, text: s
 
 def test_load_rejects_non_finite_numbers_anywhere(tmp_path: Path) -> None:
     path = make_set().save(tmp_path / "c.json")
-    for literal, message in (("Infinity", "non-finite number Infinity"), ("-Infinity", "non-finite"),
-                             ("1e999", "not finite")):
+    for literal, message in (
+        ("Infinity", "non-finite number Infinity"),
+        ("-Infinity", "non-finite"),
+        ("1e999", "not finite"),
+    ):
         text = path.read_text().replace('"k_p_n_per_m": 250.0', f'"k_p_n_per_m": {literal}')
         path.with_name("bad.json").write_text(text)
         with pytest.raises(ConstraintsError, match=message):

@@ -14,7 +14,6 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.envs.factory import make_env, make_env_config
 from lerobot.envs.utils import env_to_policy_features, preprocess_observation
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
-
 from lerobot_env_fls import FLSEnvConfig
 
 ENDOSCOPE = f"{OBS_IMAGES}.endoscope"

@@ -6,8 +6,13 @@ from lerobot_fls.evaluation import EvaluationError, PegEvaluation, evaluate_poli
 
 
 def test_stage_rate_counts_episodes_at_or_beyond_the_stage():
-    peg = PegEvaluation(source_peg=0, max_stages=[0, 1, 3, 2], seeds=[0, 1, 2, 3], steps=[400, 400, 120, 400],
-                         max_contact_forces_n=[0.0, 0.5, 0.1, 2.0])
+    peg = PegEvaluation(
+        source_peg=0,
+        max_stages=[0, 1, 3, 2],
+        seeds=[0, 1, 2, 3],
+        steps=[400, 400, 120, 400],
+        max_contact_forces_n=[0.0, 0.5, 0.1, 2.0],
+    )
     assert [peg.stage_rate(s) for s in (1, 2, 3)] == [0.75, 0.5, 0.25]
 
 
@@ -22,7 +27,11 @@ def test_stage_table_has_a_row_per_peg_and_the_total():
     }
     lines = stage_table(report).splitlines()
     assert lines[0] == "| source peg | episodes | lifted | handed_over | placed |"
-    assert lines[2:] == ["| 0 | 2 | 100% | 50% | 0% |", "| 1 | 2 | 0% | 0% | 0% |", "| all | 4 | 50% | 25% | 0% |"]
+    assert lines[2:] == [
+        "| 0 | 2 | 100% | 50% | 0% |",
+        "| 1 | 2 | 0% | 0% | 0% |",
+        "| all | 4 | 50% | 25% | 0% |",
+    ]
 
 
 def test_a_folder_without_a_checkpoint_is_refused_before_any_run(tmp_path):
@@ -42,8 +51,20 @@ def test_a_failing_lerobot_eval_is_one_line_with_a_pointer_to_its_output(tmp_pat
     from lerobot_fls.cli import main
 
     (tmp_path / "config.json").write_text('{"type": "no_such_policy"}')
-    assert main(["evaluate", "--policy-path", str(tmp_path), "--out", str(tmp_path / "out"),
-                 "--episodes-per-peg", "1"]) == 2
+    assert (
+        main(
+            [
+                "evaluate",
+                "--policy-path",
+                str(tmp_path),
+                "--out",
+                str(tmp_path / "out"),
+                "--episodes-per-peg",
+                "1",
+            ]
+        )
+        == 2
+    )
     error = capsys.readouterr().err.strip()
     assert len(error.splitlines()) == 1 and "lerobot-eval failed on source peg 0" in error, error
     assert "no_such_policy" in error and "lerobot_eval_stderr.log" in error

@@ -61,15 +61,27 @@ def test_spec_expands_cells_seed_major_with_their_names(tmp_path):
     assert spec.result_path(spec.cells[0]) == tmp_path / "cells" / "rnnpb_constrained_s0.json"
 
 
-@pytest.mark.parametrize("edit, message", [
-    (lambda s: s.replace('policy = "rnnpb"\n', 'policy = "act"\n'), "policy 'act' is not one of"),
-    (lambda s: s.replace('"constrained", "normal"', '"constrained", "teleop"'), "dataset 'teleop' is not one of"),
-    (lambda s: s.replace("steps = 4", "steps = 0"), "steps must be a positive integer"),
-    (lambda s: s.replace("[evaluation]", "[evaluation]\nepisodes = 3"), "unexpected keyword argument 'episodes'"),
-    (lambda s: s.replace('seeds = [0]', 'seeds = [0, 0]'), "appear more than once"),
-    (lambda s: s.replace("[collections.default]", "[collection.default]"), "has no \\[collections\\] entry"),
-    (lambda s: s + "[[cells\n", "is not valid TOML"),
-])
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda s: s.replace('policy = "rnnpb"\n', 'policy = "act"\n'), "policy 'act' is not one of"),
+        (
+            lambda s: s.replace('"constrained", "normal"', '"constrained", "teleop"'),
+            "dataset 'teleop' is not one of",
+        ),
+        (lambda s: s.replace("steps = 4", "steps = 0"), "steps must be a positive integer"),
+        (
+            lambda s: s.replace("[evaluation]", "[evaluation]\nepisodes = 3"),
+            "unexpected keyword argument 'episodes'",
+        ),
+        (lambda s: s.replace("seeds = [0]", "seeds = [0, 0]"), "appear more than once"),
+        (
+            lambda s: s.replace("[collections.default]", "[collection.default]"),
+            "has no \\[collections\\] entry",
+        ),
+        (lambda s: s + "[[cells\n", "is not valid TOML"),
+    ],
+)
 def test_malformed_specs_are_refused_with_the_problem_named(tmp_path, edit, message):
     path = write_spec(tmp_path)
     path.write_text(edit(path.read_text()))
@@ -85,11 +97,29 @@ def test_unknown_cell_names_are_refused(tmp_path):
 
 def test_cell_result_has_the_documented_keys_and_one_record_per_episode(tiny):
     result = json.loads(tiny.result_path(tiny.cells[0]).read_text())
-    assert {"policy", "dataset", "seed", "updates", "train_seconds", "episodes", "dataset_hash", "code_commit",
-            "versions", "machine", "select_action_ms", "policy_config"} <= set(result)
-    assert (result["policy"], result["dataset"], result["seed"], result["updates"]) == ("rnnpb", "constrained", 0, 4)
+    assert {
+        "policy",
+        "dataset",
+        "seed",
+        "updates",
+        "train_seconds",
+        "episodes",
+        "dataset_hash",
+        "code_commit",
+        "versions",
+        "machine",
+        "select_action_ms",
+        "policy_config",
+    } <= set(result)
+    assert (result["policy"], result["dataset"], result["seed"], result["updates"]) == (
+        "rnnpb",
+        "constrained",
+        0,
+        4,
+    )
     assert result["train_command"][0] == "lerobot-train" and "--policy.sequence_length=" in " ".join(
-        result["train_command"])
+        result["train_command"]
+    )
     assert [(e["seed"], e["source_peg"]) for e in result["episodes"]] == [(5000, 0), (5000, 1), (5000, 2)]
     for episode in result["episodes"]:
         assert set(episode) == {"seed", "source_peg", "stage", "steps", "max_contact_force_n"}
@@ -116,8 +146,9 @@ def test_a_cell_whose_dataset_differs_from_its_committed_cells_is_refused(tiny, 
     spec_path.write_text(spec_path.read_text().replace("seeds = [0]", "seeds = [0, 1]"))
     result = json.loads(tiny.result_path(tiny.cells[0]).read_text())
     (tmp_path / "cells").mkdir()
-    (tmp_path / "cells" / "rnnpb_constrained_s1.json").write_text(json.dumps(dict(result, seed=1,
-                                                                                   dataset_hash="0" * 64)))
+    (tmp_path / "cells" / "rnnpb_constrained_s1.json").write_text(
+        json.dumps(dict(result, seed=1, dataset_hash="0" * 64))
+    )
     assert main(["experiment", "run", "--spec", str(spec_path), "--cell", "rnnpb_constrained_s0"]) == 2
     assert "differs from the one rnnpb_constrained_s1.json was trained on" in capsys.readouterr().err
     assert not (tmp_path / "cells" / "rnnpb_constrained_s0.json").exists()
@@ -154,8 +185,9 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tiny, tmp_path):
 
 def test_depth_sweep_collects_each_depth_and_seed_once_and_reports(tmp_path):
     spec_path = write_spec(tmp_path)
-    spec_path.write_text(spec_path.read_text() + "[depth_sweep]\ndepth_bias_std_m = [0.0]\nseeds = [0]\n"
-                         "episodes_per_peg = 1\n")
+    spec_path.write_text(
+        spec_path.read_text() + "[depth_sweep]\ndepth_bias_std_m = [0.0]\nseeds = [0]\nepisodes_per_peg = 1\n"
+    )
     assert main(["experiment", "sweep", "--spec", str(spec_path)]) == 0
     sweep = json.loads((tmp_path / "depth_sweep.json").read_text())
     (row,) = sweep["rows"]
@@ -203,8 +235,10 @@ def test_latent_figure_of_a_cell_outside_the_spec_is_refused(tiny, capsys):
 def test_shield_runs_a_finished_cell_in_each_mode_and_reports(tiny, tmp_path, capsys):
     spec_path = write_spec(tmp_path, outputs=tiny.outputs_dir)
     shutil.copytree(tiny.cells_dir, tmp_path / "cells")
-    spec_path.write_text(spec_path.read_text() + '[shield]\ncells = ["rnnpb_constrained_s0", "rnnpb_normal_s0"]\n'
-                         'modes = ["none", "hard"]\nresults = "shield"\n')
+    spec_path.write_text(
+        spec_path.read_text() + '[shield]\ncells = ["rnnpb_constrained_s0", "rnnpb_normal_s0"]\n'
+        'modes = ["none", "hard"]\nresults = "shield"\n'
+    )
     assert main(["experiment", "shield", "--spec", str(spec_path)]) == 0
     assert "skipped rnnpb_normal_s0: it has no result" in capsys.readouterr().out
     paper = json.loads((tmp_path / "cells" / "rnnpb_constrained_s0.json").read_text())
@@ -212,8 +246,13 @@ def test_shield_runs_a_finished_cell_in_each_mode_and_reports(tiny, tmp_path, ca
         result = json.loads((tmp_path / "shield" / f"rnnpb_constrained_s0_{mode}.json").read_text())
         assert result["shield"] == mode
         assert {"policy", "dataset", "seed", "updates", "train_seconds", "episodes"} <= set(result)
-        assert {"shield_steps", "steps_below_band", "max_depth_below_band_m", "max_contact_force_n",
-                "stage"} <= set(result["episodes"][0])
+        assert {
+            "shield_steps",
+            "steps_below_band",
+            "max_depth_below_band_m",
+            "max_contact_force_n",
+            "stage",
+        } <= set(result["episodes"][0])
     none = json.loads((tmp_path / "shield" / "rnnpb_constrained_s0_none.json").read_text())
     assert [e["stage"] for e in none["episodes"]] == [e["stage"] for e in paper["episodes"]]
     assert all(e["shield_steps"] == 0 for e in none["episodes"])
@@ -223,14 +262,20 @@ def test_shield_runs_a_finished_cell_in_each_mode_and_reports(tiny, tmp_path, ca
 
 def test_a_training_started_with_other_settings_is_not_resumed(tiny, tmp_path):
     spec_path = write_spec(tmp_path, steps=2, outputs=tiny.outputs_dir)
-    spec_path.write_text(spec_path.read_text().replace("[policies.rnnpb]", "[policies.rnnpb_b]")
-                         .replace('policy = "rnnpb"', 'policy = "rnnpb_b"'))
+    spec_path.write_text(
+        spec_path.read_text()
+        .replace("[policies.rnnpb]", "[policies.rnnpb_b]")
+        .replace('policy = "rnnpb"', 'policy = "rnnpb_b"')
+    )
     spec = load_spec(spec_path)
     cell = next(c for c in spec.cells if c.dataset == "normal")
     root = tiny.outputs_dir / "collections" / "default" / "normal"
     train_cell(spec, cell, root)
-    spec_path.write_text(spec_path.read_text().replace("steps = 2", "steps = 4").replace(
-        '"--policy.autoencoder_steps=2"', '"--policy.autoencoder_steps=3"'))
+    spec_path.write_text(
+        spec_path.read_text()
+        .replace("steps = 2", "steps = 4")
+        .replace('"--policy.autoencoder_steps=2"', '"--policy.autoencoder_steps=3"')
+    )
     changed = load_spec(spec_path)
     with pytest.raises(SpecError, match="was started with other settings.*autoencoder_steps"):
         train_cell(changed, next(c for c in changed.cells if c.dataset == "normal"), root)

@@ -19,12 +19,19 @@ from lerobot_fls.recording import U_NAMES
 from lerobot_fls.surgeon import SimulatedSurgeon, SimulatedSurgeonConfig
 
 
-@pytest.mark.parametrize("config, device", [(SimulatedSurgeonConfig(seed=1), SimulatedSurgeon),
-                                            (ScriptedOracleOperatorConfig(), ScriptedOracleOperator)])
+@pytest.mark.parametrize(
+    "config, device",
+    [
+        (SimulatedSurgeonConfig(seed=1), SimulatedSurgeon),
+        (ScriptedOracleOperatorConfig(), ScriptedOracleOperator),
+    ],
+)
 def test_lerobot_builds_each_operator_from_its_config(config, device):
     operator = make_teleoperator_from_config(config)
     assert type(operator) is device and isinstance(operator, DemonstrationOperator)
-    assert list(operator.action_features) == U_NAMES and list(operator.feedback_features) == list(FEEDBACK_NAMES)
+    assert list(operator.action_features) == U_NAMES and list(operator.feedback_features) == list(
+        FEEDBACK_NAMES
+    )
 
 
 def test_the_surgeon_yields_to_a_feedback_force_along_z():
@@ -50,8 +57,15 @@ def test_an_action_without_every_command_name_is_refused():
 
 def test_collection_runs_the_scripted_oracle_through_the_same_protocol(tmp_path, exemplar):
     _, constraints, _ = exemplar
-    report = collect("constrained", constraints, tmp_path / "oracle", "local/oracle", episodes_per_peg=1,
-                     progress=False, operator=ScriptedOracleOperatorConfig())
+    report = collect(
+        "constrained",
+        constraints,
+        tmp_path / "oracle",
+        "local/oracle",
+        episodes_per_peg=1,
+        progress=False,
+        operator=ScriptedOracleOperatorConfig(),
+    )
     assert report.kept == 3 and sum(report.failures_per_peg.values()) == 0
     sidecar = json.loads((tmp_path / "oracle" / SIDECAR).read_text())
     assert sidecar["protocol"]["operator"]["type"] == "fls_scripted_oracle"

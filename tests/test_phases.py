@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -100,7 +102,9 @@ def test_segment_splits_the_exemplar_where_s_fires() -> None:
 
 
 def test_a_long_still_period_ends_one_phase() -> None:
-    u = trajectory((2, UP, STAY, (0, 0)), (10, STAY, STAY, (0, 0)), (2, UP, STAY, (0, 0)), (4, STAY, STAY, (0, 0)))
+    u = trajectory(
+        (2, UP, STAY, (0, 0)), (10, STAY, STAY, (0, 0)), (2, UP, STAY, (0, 0)), (4, STAY, STAY, (0, 0))
+    )
     # N_stop reaches 3 at frames 5 and 17; frames 6-12 stay still without ending another phase.
     assert segment(u, CONDITION) == [Phase(0, 0, 5, STILL), Phase(1, 5, 17, STILL), Phase(2, 17, 18, END)]
 
@@ -109,7 +113,12 @@ def test_a_jaw_change_wins_over_stillness_and_restarts_the_count() -> None:
     u = trajectory((2, UP, STAY, (0, 0)), (2, STAY, STAY, (0, 0)), (8, STAY, STAY, (1, 0)))
     # N_stop would reach 3 at frame 5, exactly where the left jaw closes: the jaw change ends the phase
     # and N_stop counts again from 0, reaching 3 at frame 8.
-    assert segment(u, CONDITION) == [Phase(0, 0, 5, LEFT_JAW_CLOSED), Phase(1, 5, 8, STILL), Phase(2, 8, 12, END)]
+    assert segment(u, CONDITION) == [
+        Phase(0, 0, 5, LEFT_JAW_CLOSED),
+        Phase(1, 5, 8, STILL),
+        Phase(2, 8, 12, END),
+    ]
+
 
 def test_every_jaw_change_ends_a_phase_and_left_names_a_simultaneous_pair() -> None:
     u = trajectory((2, UP, UP, (0, 0)), (2, UP, UP, (1, 1)), (2, UP, UP, (0, 1)), (2, UP, UP, (0, 0)))
@@ -123,7 +132,9 @@ def test_every_jaw_change_ends_a_phase_and_left_names_a_simultaneous_pair() -> N
 
 def test_events_at_the_first_and_last_frames_do_not_split() -> None:
     condition = TransitionCondition(n_stop=1)
-    u = trajectory((3, UP, UP, (0, 0)), (1, UP, UP, (1, 0)))  # still at frame 0 (N_stop = 1); jaw closes at the end
+    u = trajectory(
+        (3, UP, UP, (0, 0)), (1, UP, UP, (1, 0))
+    )  # still at frame 0 (N_stop = 1); jaw closes at the end
     assert segment(u, condition) == [Phase(0, 0, 4, END)]
     assert segment(u[:1], condition) == [Phase(0, 0, 0, END)]
 
@@ -183,13 +194,17 @@ def test_segment_ends_a_phase_exactly_at_each_jaw_change_or_stillness_threshold(
     for phase in phases[:-1]:
         assert (phase.trigger == STILL) == (phase.end_frame not in jaw_frames)
     still_ends = [phase.end_frame for phase in phases[:-1] if phase.trigger == STILL]
-    for earlier, later in zip(still_ends, still_ends[1:]):
-        assert np.any(counts[earlier + 1: later + 1] == 0)  # the arms moved in between: one end per still period
+    for earlier, later in itertools.pairwise(still_ends):
+        assert np.any(
+            counts[earlier + 1 : later + 1] == 0
+        )  # the arms moved in between: one end per still period
 
 
 @settings(max_examples=150, deadline=None)
 @given(random_runs())
-def test_tracker_follows_segment_when_a_run_repeats_the_exemplar(run: tuple[np.ndarray, TransitionCondition]) -> None:
+def test_tracker_follows_segment_when_a_run_repeats_the_exemplar(
+    run: tuple[np.ndarray, TransitionCondition],
+) -> None:
     u, condition = run
     phases = segment(u, condition)
     tracker = PhaseTracker(condition, [phase.trigger for phase in phases])

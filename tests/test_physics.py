@@ -62,11 +62,14 @@ def test_random_actions_for_1000_steps_raise_no_mujoco_warning():
         # Random walk of the tip targets inside the action space, random jaw commands.
         if step % 100 == 0:
             action = env.action_space.sample()
-        action = np.clip(action + rng.normal(0, 0.004, 8).astype(np.float32), env.action_space.low,
-                         env.action_space.high)
+        action = np.clip(
+            action + rng.normal(0, 0.004, 8).astype(np.float32), env.action_space.low, env.action_space.high
+        )
         _, _, terminated, _, _ = env.step(action)
         if terminated:
             env.reset(seed=step)
-        assert all(w.number == 0 for w in env.physics.data.warning), [w.number for w in env.physics.data.warning]
+        assert all(w.number == 0 for w in env.physics.data.warning), [
+            w.number for w in env.physics.data.warning
+        ]
         assert np.all(np.isfinite(env.physics.data.qpos))
     env.close()

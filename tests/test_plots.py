@@ -16,14 +16,22 @@ MAGIC = {".png": b"\x89PNG", ".pdf": b"%PDF", ".svg": b"<?xml"}
 
 def demonstration(delay: int = 0, z_offset_m: float = 0.0) -> np.ndarray:
     """u (T, 8): rest, lower the right tip 30 mm, settle, grasp, lift 40 mm, settle; left tip holds."""
-    z_right = np.concatenate([
-        np.full(5 + delay, 0.05), np.linspace(0.05, 0.02, 15), np.full(10, 0.02),
-        np.linspace(0.02, 0.06, 15), np.full(10, 0.06),
-    ]) + z_offset_m
+    z_right = (
+        np.concatenate(
+            [
+                np.full(5 + delay, 0.05),
+                np.linspace(0.05, 0.02, 15),
+                np.full(10, 0.02),
+                np.linspace(0.02, 0.06, 15),
+                np.full(10, 0.06),
+            ]
+        )
+        + z_offset_m
+    )
     u = np.zeros((z_right.size, 8))
     u[:, 2] = 0.04 + z_offset_m
     u[:, 5] = z_right
-    u[5 + delay + 15 + 6:, 7] = 1.0
+    u[5 + delay + 15 + 6 :, 7] = 1.0
     return u
 
 
@@ -48,8 +56,14 @@ def test_plot_exemplar_rejects_a_wrong_number_of_names(tmp_path: Path) -> None:
 def test_plot_z_trajectories_writes_the_requested_file(tmp_path: Path, align: bool, suffix: str) -> None:
     rng = np.random.default_rng(0)
     trials = {
-        "Constrained": [demonstration(int(d), o) for d, o in zip(rng.integers(0, 6, 4), rng.normal(0, 0.001, 4))],
-        "Normal": [demonstration(int(d), o) for d, o in zip(rng.integers(0, 6, 4), rng.normal(0, 0.003, 4))],
+        "Constrained": [
+            demonstration(int(d), o)
+            for d, o in zip(rng.integers(0, 6, 4), rng.normal(0, 0.001, 4), strict=True)
+        ],
+        "Normal": [
+            demonstration(int(d), o)
+            for d, o in zip(rng.integers(0, 6, 4), rng.normal(0, 0.003, 4), strict=True)
+        ],
     }
     path = tmp_path / f"z{suffix}"
     assert plot_z_trajectories(trials, path, align=align) == path
@@ -58,7 +72,9 @@ def test_plot_z_trajectories_writes_the_requested_file(tmp_path: Path, align: bo
 
 def test_plot_z_trajectories_needs_two_trials_per_mode(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="'Normal' has 1 trial"):
-        plot_z_trajectories({"Constrained": [demonstration(), demonstration(2)], "Normal": [demonstration()]},
-                            tmp_path / "z.png")
+        plot_z_trajectories(
+            {"Constrained": [demonstration(), demonstration(2)], "Normal": [demonstration()]},
+            tmp_path / "z.png",
+        )
     with pytest.raises(ValueError, match="empty"):
         plot_z_trajectories({}, tmp_path / "z.png")

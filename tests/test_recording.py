@@ -7,8 +7,10 @@ from lerobot_fls.recording import IMAGE_KEY, U_NAMES, record_oracle_dataset
 
 
 def _columns(dataset):
-    return {key: torch.stack([dataset[i][key] for i in range(dataset.num_frames)])
-            for key in ("observation.state", "action", "episode_index")}
+    return {
+        key: torch.stack([dataset[i][key] for i in range(dataset.num_frames)])
+        for key in ("observation.state", "action", "episode_index")
+    }
 
 
 def test_oracle_dataset_round_trip_and_determinism(tmp_path):

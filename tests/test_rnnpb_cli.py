@@ -13,17 +13,22 @@ import torch
 from lerobot.configs import PreTrainedConfig
 from lerobot.policies.factory import make_policy
 from lerobot.utils.constants import OBS_IMAGES, OBS_STATE
-from safetensors.torch import load_file
-
 from lerobot_env_fls import FLSEnvConfig
-from lerobot_fls.recording import record_oracle_dataset
 from lerobot_policy_rnnpb import RNNPBPolicy
 from lerobot_policy_rnnpb.latent_pca import LatentPCAConfig, latent_pca_main
+from safetensors.torch import load_file
+
+from lerobot_fls.recording import record_oracle_dataset
 
 REPO_ID = "local/rnnpb_cli"
 BIN = Path(sys.executable).parent
 # Small and short: 8-step prefixes, two autoencoder updates first, 10-step env episodes, synchronous eval envs.
-EVAL_ARGS = ["--env.type=fls", "--env.episode_length=10", "--policy.device=cpu", "--eval.use_async_envs=false"]
+EVAL_ARGS = [
+    "--env.type=fls",
+    "--env.episode_length=10",
+    "--policy.device=cpu",
+    "--eval.use_async_envs=false",
+]
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -42,11 +47,26 @@ def dataset_root(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def train_dir(tmp_path_factory, dataset_root) -> Path:
     out = tmp_path_factory.mktemp("rnnpb_cli") / "train"
-    run(str(BIN / "lerobot-train"), "--policy.type=rnnpb", f"--dataset.repo_id={REPO_ID}",
-        f"--dataset.root={dataset_root}", *EVAL_ARGS, "--policy.push_to_hub=false", "--policy.sequence_length=8",
+    run(
+        str(BIN / "lerobot-train"),
+        "--policy.type=rnnpb",
+        f"--dataset.repo_id={REPO_ID}",
+        f"--dataset.root={dataset_root}",
+        *EVAL_ARGS,
+        "--policy.push_to_hub=false",
+        "--policy.sequence_length=8",
         "--policy.autoencoder_steps=2",
-        f"--output_dir={out}", "--steps=4", "--save_freq=2", "--env_eval_freq=4", "--log_freq=2",
-        "--eval.n_episodes=1", "--eval.batch_size=1", "--batch_size=4", "--num_workers=0", "--seed=0")
+        f"--output_dir={out}",
+        "--steps=4",
+        "--save_freq=2",
+        "--env_eval_freq=4",
+        "--log_freq=2",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        "--batch_size=4",
+        "--num_workers=0",
+        "--seed=0",
+    )
     return out
 
 
@@ -65,7 +85,10 @@ def test_plugin_is_discovered_in_a_fresh_interpreter():
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.split()[-2:] == ["lerobot_policy_rnnpb.configuration_rnnpb", "BinarizeActionProcessorStep"]
+    assert result.stdout.split()[-2:] == [
+        "lerobot_policy_rnnpb.configuration_rnnpb",
+        "BinarizeActionProcessorStep",
+    ]
 
 
 def test_train_writes_checkpoints_with_their_normalization_and_evaluates(train_dir):
@@ -85,10 +108,15 @@ def test_train_writes_checkpoints_with_their_normalization_and_evaluates(train_d
 
 
 def test_resume_continues_from_the_last_checkpoint(train_dir):
-    run(str(BIN / "lerobot-train"),
-        f"--config_path={train_dir / 'checkpoints/last/pretrained_model/train_config.json'}", "--resume=true",
-        "--steps=6")
-    step = json.loads((train_dir / "checkpoints" / "last" / "training_state" / "training_step.json").read_text())
+    run(
+        str(BIN / "lerobot-train"),
+        f"--config_path={train_dir / 'checkpoints/last/pretrained_model/train_config.json'}",
+        "--resume=true",
+        "--steps=6",
+    )
+    step = json.loads(
+        (train_dir / "checkpoints" / "last" / "training_state" / "training_step.json").read_text()
+    )
     assert step["step"] == 6
     resumed = load_file(train_dir / "checkpoints/000006/pretrained_model/model.safetensors")
     before = load_file(train_dir / "checkpoints/000004/pretrained_model/model.safetensors")
@@ -97,8 +125,14 @@ def test_resume_continues_from_the_last_checkpoint(train_dir):
 
 def test_eval_runs_the_checkpoint(train_dir, tmp_path):
     model = train_dir / "checkpoints" / "000004" / "pretrained_model"
-    run(str(BIN / "lerobot-eval"), f"--policy.path={model}", *EVAL_ARGS, "--eval.n_episodes=2",
-        "--eval.batch_size=2", f"--output_dir={tmp_path}")
+    run(
+        str(BIN / "lerobot-eval"),
+        f"--policy.path={model}",
+        *EVAL_ARGS,
+        "--eval.n_episodes=2",
+        "--eval.batch_size=2",
+        f"--output_dir={tmp_path}",
+    )
     overall = json.loads((tmp_path / "eval_info.json").read_text())["overall"]
     assert overall["n_episodes"] == 2 and 0.0 <= overall["pc_success"] <= 100.0
 
@@ -118,7 +152,9 @@ def test_latent_pca_draws_one_trajectory_per_source_peg(train_dir, tmp_path):
     model = train_dir / "checkpoints" / "000004" / "pretrained_model"
     policy_cfg = PreTrainedConfig.from_pretrained(model)
     policy_cfg.pretrained_path = model
-    cfg = LatentPCAConfig(env=FLSEnvConfig(episode_length=8), policy=policy_cfg, n_episodes=4, output_dir=tmp_path)
+    cfg = LatentPCAConfig(
+        env=FLSEnvConfig(episode_length=8), policy=policy_cfg, n_episodes=4, output_dir=tmp_path
+    )
     summary = latent_pca_main(cfg)
     assert all(group.startswith("source_peg ") for group in summary["groups"])
     assert [summary["groups"][i] for i in summary["drawn"]] == list(dict.fromkeys(summary["groups"]))
@@ -130,8 +166,16 @@ def test_latent_pca_draws_one_trajectory_per_source_peg(train_dir, tmp_path):
 
 def test_fls_evaluate_runs_lerobot_eval_on_every_source_peg(train_dir, tmp_path):
     model = train_dir / "checkpoints" / "000004" / "pretrained_model"
-    run(str(BIN / "fls"), "evaluate", f"--policy-path={model}", f"--out={tmp_path}", "--episodes-per-peg=2",
-        "--batch-size=2", "--episode-length=10", "--torch-threads=2")
+    run(
+        str(BIN / "fls"),
+        "evaluate",
+        f"--policy-path={model}",
+        f"--out={tmp_path}",
+        "--episodes-per-peg=2",
+        "--batch-size=2",
+        "--episode-length=10",
+        "--torch-threads=2",
+    )
     report = json.loads((tmp_path / "evaluation.json").read_text())
     assert report["torch_threads"] == 2 and report["episode_length"] == 10
     assert [e["source_peg"] for e in report["episodes"]] == [0, 1, 2]

@@ -10,15 +10,20 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
-from lerobot.policies.factory import get_policy_class, make_policy, make_policy_config, make_pre_post_processors
+from lerobot.policies.factory import (
+    get_policy_class,
+    make_policy,
+    make_policy_config,
+    make_pre_post_processors,
+)
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+from lerobot_policy_rnnpb import BinarizeActionProcessorStep, RNNPBConfig, RNNPBPolicy
+from lerobot_policy_rnnpb.modeling_rnnpb import ImageAutoencoder, covariance_root, step_difference_covariance
+from lerobot_policy_rnnpb.processor_rnnpb import check_dataset_stats
 from torch import nn
 from torch.utils.data import default_collate
 
 from lerobot_fls.recording import record_oracle_dataset
-from lerobot_policy_rnnpb import BinarizeActionProcessorStep, RNNPBConfig, RNNPBPolicy
-from lerobot_policy_rnnpb.modeling_rnnpb import ImageAutoencoder, covariance_root, step_difference_covariance
-from lerobot_policy_rnnpb.processor_rnnpb import check_dataset_stats
 
 REPO_ID = "local/rnnpb_tiny"
 CAMERA = f"{OBS_IMAGES}.endoscope"
@@ -42,15 +47,19 @@ def meta(dataset_root) -> LeRobotDatasetMetadata:
 def small_config(**overrides) -> RNNPBConfig:
     """Short prefixes; the RNN stage from the first update unless ``autoencoder_steps`` says otherwise;
     every sequence trains with its episode's p_k unless ``pb_dropout`` says otherwise."""
-    return RNNPBConfig(device="cpu", **{"sequence_length": STEPS, "autoencoder_steps": 0, "pb_dropout": 0.0,
-                                        **overrides})
+    return RNNPBConfig(
+        device="cpu", **{"sequence_length": STEPS, "autoencoder_steps": 0, "pb_dropout": 0.0, **overrides}
+    )
 
 
-def make_batch(meta, root, cfg: RNNPBConfig, episodes: list[int] | None = None, first_frames: bool = False) -> dict:
+def make_batch(
+    meta, root, cfg: RNNPBConfig, episodes: list[int] | None = None, first_frames: bool = False
+) -> dict:
     """Preprocessed batch of prefixes ending at the first, the third, a middle and the last frame of each
     episode (the first two padded before the episode's start); ``first_frames``: only the first."""
-    dataset = LeRobotDataset(REPO_ID, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta),
-                             video_backend="pyav")
+    dataset = LeRobotDataset(
+        REPO_ID, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta), video_backend="pyav"
+    )
     indices = []
     for ep in episodes if episodes is not None else range(meta.total_episodes):
         start, end = meta.episodes["dataset_from_index"][ep], meta.episodes["dataset_to_index"][ep]
@@ -93,11 +102,22 @@ def test_default_config_builds_the_papers_network(meta):
 
     n_s, n_u, n_p = 12, 8, 4
     linear = [(m.in_features, m.out_features) for m in policy.rnn.modules() if isinstance(m, nn.Linear)]
-    assert linear == [(n_u + n_s + n_p, 500), (500, 300), (300, 100),
-                      (100, 100), (100, 300), (300, 500), (500, n_s + cfg.action_horizon * n_u)]
+    assert linear == [
+        (n_u + n_s + n_p, 500),
+        (500, 300),
+        (300, 100),
+        (100, 100),
+        (100, 300),
+        (300, 500),
+        (500, n_s + cfg.action_horizon * n_u),
+    ]
     paper_output = make_policy(make_policy_config("rnnpb", device="cpu", action_horizon=1), ds_meta=meta)
     assert paper_output.rnn.output_layers[-2].out_features == n_u + n_s
-    assert (policy.rnn.lstm.input_size, policy.rnn.lstm.hidden_size, policy.rnn.lstm.num_layers) == (100, 100, 2)
+    assert (policy.rnn.lstm.input_size, policy.rnn.lstm.hidden_size, policy.rnn.lstm.num_layers) == (
+        100,
+        100,
+        2,
+    )
     assert all(isinstance(m, nn.Tanh) for m in list(policy.rnn.output_layers)[1::2])
     assert policy.parametric_bias.shape == (meta.total_episodes, n_p)
     assert torch.count_nonzero(policy.parametric_bias) == 0
@@ -198,7 +218,9 @@ def test_dropped_parametric_bias_trains_the_zero_input(meta, batch):
     with torch.no_grad():
         dropped.parametric_bias.normal_()
     zero = make_policy(small_config(), ds_meta=meta)
-    zero.load_state_dict({**dropped.state_dict(), "parametric_bias": torch.zeros_like(dropped.parametric_bias)})
+    zero.load_state_dict(
+        {**dropped.state_dict(), "parametric_bias": torch.zeros_like(dropped.parametric_bias)}
+    )
     torch.manual_seed(0)
     loss, _ = dropped(batch)
     torch.manual_seed(0)
@@ -231,7 +253,9 @@ def test_weight_average_follows_the_second_stage_and_runs_at_execution(meta, bat
     before = [p.clone() for p in policy.rnn_average.parameters()]
     _train_step(policy, optimizer, batch)  # then the decay of update 1 is min(0.9, 2 / 11)
     weight = 1 - 2 / 11
-    for average, old, current in zip(policy.rnn_average.parameters(), before, policy.rnn.parameters(), strict=True):
+    for average, old, current in zip(
+        policy.rnn_average.parameters(), before, policy.rnn.parameters(), strict=True
+    ):
         torch.testing.assert_close(average, old + weight * (current - old))
         assert not torch.equal(average, current)
 
@@ -255,15 +279,18 @@ def test_without_weight_average_execution_runs_the_last_weights(meta, batch):
     assert policy.averaged_updates == 0 and not policy.uses_average
     policy.eval()
     obs = observation(2)
-    x = torch.cat([policy.autoencoder.encode(obs[CAMERA]), obs[OBS_STATE], torch.zeros(2, 4)], dim=-1)[:, None]
+    x = torch.cat([policy.autoencoder.encode(obs[CAMERA]), obs[OBS_STATE], torch.zeros(2, 4)], dim=-1)[
+        :, None
+    ]
     torch.testing.assert_close(policy.select_action(obs), policy.rnn(x)[0][:, 0, 12:20])
 
 
 def test_cached_latents_equal_encoding_every_frame(meta, dataset_root):
     """The second stage caches latents by dataset index; overlapping prefixes must read the right ones."""
     cfg = small_config()
-    dataset = LeRobotDataset(REPO_ID, root=dataset_root, delta_timestamps=resolve_delta_timestamps(cfg, meta),
-                             video_backend="pyav")
+    dataset = LeRobotDataset(
+        REPO_ID, root=dataset_root, delta_timestamps=resolve_delta_timestamps(cfg, meta), video_backend="pyav"
+    )
     preprocessor, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
     start = int(meta.episodes["dataset_from_index"][1])
     first = preprocessor(default_collate([dataset[i] for i in (start + 3, start + 9)]))
@@ -307,7 +334,9 @@ def test_training_updates_the_noise_covariance_from_the_batch(meta, dataset_root
     def covariance(b: dict) -> torch.Tensor:
         """Step-difference covariance of (s, u) over the valid frames, with the frozen autoencoder."""
         with torch.no_grad():
-            latent = policy.autoencoder.eval().encode(b[CAMERA].flatten(0, 1)).reshape(*b[CAMERA].shape[:2], -1)
+            latent = (
+                policy.autoencoder.eval().encode(b[CAMERA].flatten(0, 1)).reshape(*b[CAMERA].shape[:2], -1)
+            )
         valid = ~(b[f"{CAMERA}_is_pad"] | b[f"{OBS_STATE}_is_pad"] | b[f"{ACTION}_is_pad"])
         return step_difference_covariance(torch.cat([latent, b[OBS_STATE]], dim=-1), valid)[0]
 
@@ -364,8 +393,13 @@ def test_padded_frames_do_not_reach_the_loss(meta, batch):
 def test_pad_masks_survive_an_episode_filter(meta, dataset_root):
     """lerobot #2610: delta timestamps with ``episodes=`` once marked every frame as padding."""
     cfg = small_config()
-    dataset = LeRobotDataset(REPO_ID, root=dataset_root, episodes=[1], video_backend="pyav",
-                             delta_timestamps=resolve_delta_timestamps(cfg, meta))
+    dataset = LeRobotDataset(
+        REPO_ID,
+        root=dataset_root,
+        episodes=[1],
+        video_backend="pyav",
+        delta_timestamps=resolve_delta_timestamps(cfg, meta),
+    )
     first, last = dataset[0], dataset[len(dataset) - 1]
     assert int(first["episode_index"]) == 1 and int(first["frame_index"]) == 0
     for key in (CAMERA, OBS_STATE, ACTION):
@@ -494,12 +528,27 @@ def test_processors_refuse_missing_or_mismatched_stats(meta):
 
 @pytest.mark.parametrize(
     "overrides",
-    [{"n_obs_steps": 2}, {"sequence_length": 0}, {"pb_dim": 0}, {"conv_channels": ()}, {"image_size": (96,)},
-     {"execution_pb": [0.0, 0.0]}, {"execution_pb": [0.0] * 4, "execution_pb_episode": 0},
-     {"execution_pb_episode": 3, "num_train_episodes": 3}, {"noise_covariance_momentum": 0.0},
-     {"noise_scale": -0.1}, {"binary_action_indices": (6, 6)}, {"optimizer_lr": 0.0}, {"autoencoder_steps": -1},
-     {"reconstruction_frames": 0}, {"pb_dropout": -0.1}, {"pb_dropout": 1.5},
-     {"action_horizon": 0}, {"ema_decay": -0.1}, {"ema_decay": 1.0}],
+    [
+        {"n_obs_steps": 2},
+        {"sequence_length": 0},
+        {"pb_dim": 0},
+        {"conv_channels": ()},
+        {"image_size": (96,)},
+        {"execution_pb": [0.0, 0.0]},
+        {"execution_pb": [0.0] * 4, "execution_pb_episode": 0},
+        {"execution_pb_episode": 3, "num_train_episodes": 3},
+        {"noise_covariance_momentum": 0.0},
+        {"noise_scale": -0.1},
+        {"binary_action_indices": (6, 6)},
+        {"optimizer_lr": 0.0},
+        {"autoencoder_steps": -1},
+        {"reconstruction_frames": 0},
+        {"pb_dropout": -0.1},
+        {"pb_dropout": 1.5},
+        {"action_horizon": 0},
+        {"ema_decay": -0.1},
+        {"ema_decay": 1.0},
+    ],
     ids=str,
 )
 def test_invalid_config_raises(overrides):
@@ -534,8 +583,13 @@ def test_validate_features_names_the_fix(inputs, overrides, match):
 
 
 def test_a_second_camera_is_accepted_with_image_key():
-    cfg = RNNPBConfig(device="cpu", image_key=CAMERA, num_train_episodes=2, output_features=ACTION_FEATURES,
-                      input_features=_features(**{WRIST: PolicyFeature(FeatureType.VISUAL, (3, 64, 64))}))
+    cfg = RNNPBConfig(
+        device="cpu",
+        image_key=CAMERA,
+        num_train_episodes=2,
+        output_features=ACTION_FEATURES,
+        input_features=_features(**{WRIST: PolicyFeature(FeatureType.VISUAL, (3, 64, 64))}),
+    )
     policy = RNNPBPolicy(cfg).eval()
     obs = observation(1) | {WRIST: torch.rand(1, 3, 64, 64)}
     assert policy.select_action(obs).shape == (1, 8)

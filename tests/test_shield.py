@@ -20,16 +20,23 @@ from lerobot_fls.shield import ConstraintShield, ShieldError, soft_z
 K_P = 300.0
 # Phase 0 (right tip above the ring) ends when the tips stay still, phase 1 (lower and grasp) on the
 # right jaw closing, phase 2 (lift) when they stay still again, phase 3 is the end. Rows left, right (m).
-BANDS = [[[0.040, 0.060], [0.015, 0.050]], [[0.040, 0.060], [0.001, 0.020]],
-         [[0.040, 0.060], [0.001, 0.050]], [[0.0, 0.09], [0.0, 0.09]]]
+BANDS = [
+    [[0.040, 0.060], [0.015, 0.050]],
+    [[0.040, 0.060], [0.001, 0.020]],
+    [[0.040, 0.060], [0.001, 0.050]],
+    [[0.0, 0.09], [0.0, 0.09]],
+]
 TRIGGERS = [STILL, RIGHT_JAW_CLOSED, STILL, END]
 
 
 def constraint_set() -> ConstraintSet:
-    phases = [PhaseConstraint(i, f"phase{i}", trigger, 10 * i, 10 * i + 10, np.array(bands))
-              for i, (bands, trigger) in enumerate(zip(BANDS, TRIGGERS, strict=True))]
-    return ConstraintSet(phases=phases, exemplar_condition=TransitionCondition(n_stop=20), collection_n_stop=3,
-                         k_p_n_per_m=K_P)
+    phases = [
+        PhaseConstraint(i, f"phase{i}", trigger, 10 * i, 10 * i + 10, np.array(bands))
+        for i, (bands, trigger) in enumerate(zip(BANDS, TRIGGERS, strict=True))
+    ]
+    return ConstraintSet(
+        phases=phases, exemplar_condition=TransitionCondition(n_stop=20), collection_n_stop=3, k_p_n_per_m=K_P
+    )
 
 
 def command(z_left: float, z_right: float, right_jaw: float = 0.0, x: float = 0.0) -> np.ndarray:
@@ -42,7 +49,9 @@ def started(mode: str) -> ConstraintShield:
     return shield
 
 
-@given(z_left=st.floats(0.040, 0.060), z_right=st.floats(0.015, 0.050), mode=st.sampled_from(["hard", "soft"]))
+@given(
+    z_left=st.floats(0.040, 0.060), z_right=st.floats(0.015, 0.050), mode=st.sampled_from(["hard", "soft"])
+)
 def test_a_command_inside_its_band_passes_unchanged(z_left, z_right, mode):
     shield = started(mode)
     u = command(z_left, z_right, x=0.01)
@@ -56,7 +65,9 @@ def test_hard_mode_clamps_a_command_below_the_band_onto_its_edge(depth):
     step = started("hard").filter(command(0.05, 0.015 - depth, x=0.02))
     assert step.command[5] == pytest.approx(0.015)
     assert step.correction_m[1] == pytest.approx(depth) and step.correction_m[0] == 0.0
-    np.testing.assert_array_equal(step.command[[0, 1, 2, 3, 4, 6, 7]], command(0.05, 0, x=0.02)[[0, 1, 2, 3, 4, 6, 7]])
+    np.testing.assert_array_equal(
+        step.command[[0, 1, 2, 3, 4, 6, 7]], command(0.05, 0, x=0.02)[[0, 1, 2, 3, 4, 6, 7]]
+    )
 
 
 @given(depth=st.floats(1e-4, 0.015))
@@ -72,7 +83,9 @@ def test_soft_mode_pushes_up_by_the_feedback_law_at_equilibrium_with_the_hand(de
 
 
 def test_soft_mode_shrinks_a_small_violation_to_a_third():
-    (_, right) = soft_z(np.array([0.05, 0.012]), np.array(BANDS[0]), K_P, HAND_STIFFNESS_N_PER_M, DEVICE_MAX_FORCE_N)
+    (_, right) = soft_z(
+        np.array([0.05, 0.012]), np.array(BANDS[0]), K_P, HAND_STIFFNESS_N_PER_M, DEVICE_MAX_FORCE_N
+    )
     assert 0.015 - right == pytest.approx(0.003 / 3)
 
 

@@ -19,7 +19,9 @@ def with_right_jaw(states: list[int]) -> np.ndarray:
 
 def test_grasp_frame_is_the_right_jaw_closing_held_longest() -> None:
     assert grasp_frame(with_right_jaw([0, 0, 0, 1, 1, 0, 1])) == 3
-    assert grasp_frame(with_right_jaw([0, 1, 0, 0, 1, 1, 1, 0])) == 4  # a missed grasp, then the one that took
+    assert (
+        grasp_frame(with_right_jaw([0, 1, 0, 0, 1, 1, 1, 0])) == 4
+    )  # a missed grasp, then the one that took
     assert grasp_frame(with_right_jaw([1, 1, 0, 0.7, 1])) == 3  # closed from the start: the first re-closing
     u = with_right_jaw([0, 0, 1])
     u[1, 6] = 1.0  # the left jaw closing is no grasp
@@ -90,8 +92,10 @@ def test_sigma_ave_of_aligned_copies_is_the_variance_of_their_offsets(
 ) -> None:
     profile, delays, offsets = case
     grasp = len(profile) // 2
-    trials = [np.concatenate([np.full((delay, 2), -1.0), profile]) for delay in delays]  # lead-ins of different lengths
+    trials = [
+        np.concatenate([np.full((delay, 2), -1.0), profile]) for delay in delays
+    ]  # lead-ins of different lengths
     frames = [delay + grasp for delay in delays]
     np.testing.assert_allclose(sigma_ave(trials, frames), 0.0, atol=1e-18)
-    offset_trials = [trial + offset for trial, offset in zip(trials, offsets)]
+    offset_trials = [trial + offset for trial, offset in zip(trials, offsets, strict=True)]
     np.testing.assert_allclose(sigma_ave(offset_trials, frames), offsets.var(axis=0), rtol=1e-6, atol=1e-15)

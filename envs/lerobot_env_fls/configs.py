@@ -2,13 +2,14 @@
 
 from dataclasses import dataclass, field
 
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
+
 # Imported for its side effect, the gym registration of lerobot_fls/PegTransfer-v0. make_env
 # imports `package_name` only in the calling process; AsyncVectorEnv workers (forkserver) start
 # fresh and unpickle this config, which imports this module and so registers the id there too.
 import lerobot_fls  # noqa: F401
-from lerobot.configs import FeatureType, PolicyFeature
-from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 from lerobot_fls.env import CONTROL_PERIOD_S, OBS_TYPES
 from lerobot_fls.layout import BoardLayout
 from lerobot_fls.shield import SHIELD_MODES
@@ -96,7 +97,9 @@ class FLSEnvConfig(EnvConfig):
         if self.shield_mode not in SHIELD_MODES:
             raise ValueError(f"shield_mode must be one of {SHIELD_MODES}, got {self.shield_mode!r}")
         if self.source_peg is not None:
-            BoardLayout.simplified().source_peg(self.source_peg)  # LayoutError (a ValueError) names the valid values
+            BoardLayout.simplified().source_peg(
+                self.source_peg
+            )  # LayoutError (a ValueError) names the valid values
         self.features[f"pixels/{CAMERA}"] = PolicyFeature(
             type=FeatureType.VISUAL, shape=(self.image_height, self.image_width, 3)
         )

@@ -57,9 +57,16 @@ def ensure_collection(spec: ExperimentSpec, collection: Collection) -> dict[str,
         root = dataset_root(spec, collection, mode)
         done = root.with_name(root.name + ".complete")
         if not done.is_file():
-            collect(mode, constraints, root, repo_id(collection, mode), episodes_per_peg=collection.episodes_per_peg,
-                    seed=collection.seed, depth_bias_std_m=collection.depth_bias_std_m,
-                    resume=collection_started(root))
+            collect(
+                mode,
+                constraints,
+                root,
+                repo_id(collection, mode),
+                episodes_per_peg=collection.episodes_per_peg,
+                seed=collection.seed,
+                depth_bias_std_m=collection.depth_bias_std_m,
+                resume=collection_started(root),
+            )
             done.write_text(dataset_hash(root) + "\n")
         roots[mode] = root
     return roots

@@ -48,28 +48,50 @@ def run_sweep(spec: ExperimentSpec) -> Path:
             row = {"depth_bias_std_m": depth, "seed": seed, "episodes_per_peg": sweep.episodes_per_peg}
             for mode in MODES:
                 root = work / f"seed{seed}" / f"depth{depth * 1e3:g}mm" / mode
-                report = collect(mode, constraints, root, f"local/fls_depth_sweep_{mode}",
-                                 episodes_per_peg=sweep.episodes_per_peg, seed=seed, depth_bias_std_m=depth,
-                                 resume=collection_started(root))  # an interrupted collection continues
+                report = collect(
+                    mode,
+                    constraints,
+                    root,
+                    f"local/fls_depth_sweep_{mode}",
+                    episodes_per_peg=sweep.episodes_per_peg,
+                    seed=seed,
+                    depth_bias_std_m=depth,
+                    resume=collection_started(root),
+                )  # an interrupted collection continues
                 sigma = trajectories_sigma_ave_mm2(load_u_trajectories(root))
-                row[mode] = {"sigma_ave_mm2": dict(zip(ARM_NAMES, map(float, sigma), strict=True)),
-                             "kept": report.kept, "failed_attempts": sum(report.failures_per_peg.values())}
+                row[mode] = {
+                    "sigma_ave_mm2": dict(zip(ARM_NAMES, map(float, sigma), strict=True)),
+                    "kept": report.kept,
+                    "failed_attempts": sum(report.failures_per_peg.values()),
+                }
             rows.append(row)
             rows.sort(key=_row_key)
-            path.write_text(json.dumps({"sweep": {"depth_bias_std_m": list(sweep.depth_bias_std_m),
-                                                  "seeds": list(sweep.seeds),
-                                                  "episodes_per_peg": sweep.episodes_per_peg},
-                                        "rows": rows}, indent=2) + "\n")
+            path.write_text(
+                json.dumps(
+                    {
+                        "sweep": {
+                            "depth_bias_std_m": list(sweep.depth_bias_std_m),
+                            "seeds": list(sweep.seeds),
+                            "episodes_per_peg": sweep.episodes_per_peg,
+                        },
+                        "rows": rows,
+                    },
+                    indent=2,
+                )
+                + "\n"
+            )
     return path
 
 
 def sweep_markdown(rows: list[dict]) -> str:
     """Per depth error: sigma_ave (mm^2) mean and range over the seeds, per mode and arm, and the
     Constrained/Normal ratio of the means."""
-    lines = ["| depth error std (mm) | seeds | arm | Constrained sigma_ave (mm^2), mean [min, max] "
-             "| Normal sigma_ave (mm^2), mean [min, max] | Constrained / Normal | demonstrations kept C / N "
-             "| failed attempts C / N |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| depth error std (mm) | seeds | arm | Constrained sigma_ave (mm^2), mean [min, max] "
+        "| Normal sigma_ave (mm^2), mean [min, max] | Constrained / Normal | demonstrations kept C / N "
+        "| failed attempts C / N |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for depth in sorted({r["depth_bias_std_m"] for r in rows}):
         group = [r for r in rows if r["depth_bias_std_m"] == depth]
         seeds = ", ".join(str(r["seed"]) for r in group)
@@ -78,8 +100,10 @@ def sweep_markdown(rows: list[dict]) -> str:
             cells = [f"{v.mean():.2f} [{v.min():.2f}, {v.max():.2f}]" for v in values.values()]
             failed = " / ".join(str(sum(r[m]["failed_attempts"] for r in group)) for m in MODES)
             kept = " / ".join(str(sum(r[m]["kept"] for r in group)) for m in MODES)
-            lines.append(f"| {depth * 1e3:g} | {seeds} | {arm} | {cells[0]} | {cells[1]} | "
-                         f"{values['constrained'].mean() / values['normal'].mean():.2f} | {kept} | {failed} |")
+            lines.append(
+                f"| {depth * 1e3:g} | {seeds} | {arm} | {cells[0]} | {cells[1]} | "
+                f"{values['constrained'].mean() / values['normal'].mean():.2f} | {kept} | {failed} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -96,7 +120,9 @@ def plot_sweep(rows: list[dict], path: Path) -> Path:
     colours = {"constrained": "#1f77b4", "normal": "#ff7f0e"}
     for ax, arm in zip(axes, ARM_NAMES, strict=True):
         for mode in MODES:
-            per_depth = [[r[mode]["sigma_ave_mm2"][arm] for r in rows if r["depth_bias_std_m"] == d] for d in depths]
+            per_depth = [
+                [r[mode]["sigma_ave_mm2"][arm] for r in rows if r["depth_bias_std_m"] == d] for d in depths
+            ]
             x_mm = np.array(depths) * 1e3
             ax.plot(x_mm, [np.mean(v) for v in per_depth], "-o", color=colours[mode], label=mode.capitalize())
             for x, values in zip(x_mm, per_depth, strict=True):

@@ -43,7 +43,9 @@ def peg_separation(hidden: np.ndarray, lengths: np.ndarray, groups: list[str], s
     distances = []
     for t in range(horizon):
         means = np.array([hidden[labels == g, t].astype(np.float64).mean(axis=0) for g in names])
-        pairs = [np.sum((means[i] - means[j]) ** 2) for i in range(len(names)) for j in range(i + 1, len(names))]
+        pairs = [
+            np.sum((means[i] - means[j]) ** 2) for i in range(len(names)) for j in range(i + 1, len(names))
+        ]
         distances.append(np.sqrt(np.mean(pairs)))
     return float(np.mean(distances) / spread)
 
@@ -62,15 +64,25 @@ def run_latent_pca(spec: ExperimentSpec, cell_name: str) -> Path:
     recorded = output_dir / "latent_pca.npz"
     if recorded.is_file() and recorded.stat().st_mtime > (checkpoint / "config.json").stat().st_mtime:
         return output_dir
-    command = [sys.executable, "-c", "from lerobot_policy_rnnpb.latent_pca import main; main()",
-               f"--policy.path={checkpoint}", "--policy.device=cpu", "--env.type=fls",
-               f"--n_episodes={ROLLOUTS}", f"--seed={spec.evaluation.first_seed}", f"--output_dir={output_dir}"]
+    command = [
+        sys.executable,
+        "-c",
+        "from lerobot_policy_rnnpb.latent_pca import main; main()",
+        f"--policy.path={checkpoint}",
+        "--policy.device=cpu",
+        "--env.type=fls",
+        f"--n_episodes={ROLLOUTS}",
+        f"--seed={spec.evaluation.first_seed}",
+        f"--output_dir={output_dir}",
+    ]
     if spec.evaluation.episode_length is not None:
         command.append(f"--env.episode_length={spec.evaluation.episode_length}")
     environment = {**os.environ, "OMP_NUM_THREADS": str(spec.evaluation.torch_threads)}
     completed = subprocess.run(command, capture_output=True, text=True, env=environment)
     if completed.returncode != 0:
-        raise FLSError(f"rnnpb-latent-pca failed on {cell_name} (rc {completed.returncode}):\n{completed.stderr[-3000:]}")
+        raise FLSError(
+            f"rnnpb-latent-pca failed on {cell_name} (rc {completed.returncode}):\n{completed.stderr[-3000:]}"
+        )
     return output_dir
 
 
@@ -85,7 +97,9 @@ def write_latent_figure(spec: ExperimentSpec, cells: dict[str, str]) -> list[Pat
 
     spec.select(list(cells.values()))  # unknown cells are refused before any work
     summaries = {}
-    fig, axes = plt.subplots(1, len(cells), figsize=(5.2 * len(cells), 4.6), squeeze=False, layout="constrained")
+    fig, axes = plt.subplots(
+        1, len(cells), figsize=(5.2 * len(cells), 4.6), squeeze=False, layout="constrained"
+    )
     markers = "o^s"
     scatter = None
     for ax, (title, cell_name) in zip(axes[0], cells.items(), strict=True):
@@ -93,22 +107,44 @@ def write_latent_figure(spec: ExperimentSpec, cells: dict[str, str]) -> list[Pat
         data = np.load(folder / "latent_pca.npz")
         summary = json.loads((folder / "latent_pca.json").read_text())
         separation = peg_separation(data["hidden"], data["lengths"], summary["groups"], TAKE_WINDOW_STEPS)
-        summaries[cell_name] = summary | {"peg_separation": separation, "take_window_steps": TAKE_WINDOW_STEPS}
+        summaries[cell_name] = summary | {
+            "peg_separation": separation,
+            "take_window_steps": TAKE_WINDOW_STEPS,
+        }
         drawn = sorted(data["drawn"].tolist(), key=lambda i: summary["groups"][i])
         norm = Normalize(0, max(int(data["lengths"][i]) for i in drawn) - 1)
         for marker, i in zip(markers, drawn, strict=False):
             points = data["projected"][i, : int(data["lengths"][i])]
             ax.plot(points[:, 0], points[:, 1], color="0.75", linewidth=0.8, zorder=1)
-            scatter = ax.scatter(points[:, 0], points[:, 1], c=np.arange(len(points)), cmap="viridis", norm=norm,
-                                 s=12, marker=marker, label=summary["groups"][i].replace("_", " "), zorder=2)
-            ax.scatter(points[:1, 0], points[:1, 1], s=60, marker=marker, facecolors="none", edgecolors="black",
-                       zorder=3)
+            scatter = ax.scatter(
+                points[:, 0],
+                points[:, 1],
+                c=np.arange(len(points)),
+                cmap="viridis",
+                norm=norm,
+                s=12,
+                marker=marker,
+                label=summary["groups"][i].replace("_", " "),
+                zorder=2,
+            )
+            ax.scatter(
+                points[:1, 0],
+                points[:1, 1],
+                s=60,
+                marker=marker,
+                facecolors="none",
+                edgecolors="black",
+                zorder=3,
+            )
         ratio = data["explained_ratio"]
         ax.set_xlabel(f"PC1 ({100 * ratio[0]:.0f} % of variance)")
         ax.set_ylabel(f"PC2 ({100 * ratio[1]:.0f} % of variance)")
         successes = sum(summary["successes"])
-        ax.set_title(f"{title} ({cell_name})\npeg separation in the take {separation:.2f}; "
-                     f"{successes}/{len(summary['successes'])} rollouts placed", fontsize=9)
+        ax.set_title(
+            f"{title} ({cell_name})\npeg separation in the take {separation:.2f}; "
+            f"{successes}/{len(summary['successes'])} rollouts placed",
+            fontsize=9,
+        )
         ax.legend(fontsize=8)
     fig.colorbar(scatter, ax=axes[0].tolist(), label="time step")
     paths = []

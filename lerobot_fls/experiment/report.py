@@ -58,8 +58,10 @@ def pooled(results: list[dict]) -> dict[tuple[str, str, str], list[dict]]:
     for key, members in groups.items():
         hashes = {m["dataset_hash"] for m in members}
         if len(hashes) > 1:
-            raise SpecError(f"cells of {key} were trained on different datasets (hashes "
-                            f"{sorted(h[:12] for h in hashes)}): they cannot be pooled")
+            raise SpecError(
+                f"cells of {key} were trained on different datasets (hashes "
+                f"{sorted(h[:12] for h in hashes)}): they cannot be pooled"
+            )
     return groups
 
 
@@ -79,7 +81,9 @@ def paired_difference(constrained: list[dict], normal: list[dict]) -> tuple[list
     b = [e for r in normal if r["seed"] in seeds for e in r["episodes"]]
     cells = []
     for stage in STAGES.values():
-        d = rate_difference(sum(e["stage"] >= stage for e in a), len(a), sum(e["stage"] >= stage for e in b), len(b))
+        d = rate_difference(
+            sum(e["stage"] >= stage for e in a), len(a), sum(e["stage"] >= stage for e in b), len(b)
+        )
         cells.append(f"{d.value:+.0%} [{d.low:+.0%}, {d.high:+.0%}], p = {d.p_value:.2g}")
     return seeds, len(a), cells
 
@@ -91,34 +95,57 @@ def _label(policy: str, collection: str) -> str:
 def table_markdown(results: list[dict]) -> str:
     """The whole table as Markdown (see the module docstring)."""
     groups = pooled(results)
-    lines = ["## Success per stage: k/n (rate, Wilson 95 % interval)", "",
-             "| policy | dataset | training seed | take | pass | insert |", "|---|---|---|---|---|---|"]
+    lines = [
+        "## Success per stage: k/n (rate, Wilson 95 % interval)",
+        "",
+        "| policy | dataset | training seed | take | pass | insert |",
+        "|---|---|---|---|---|---|",
+    ]
     for (policy, collection, dataset), members in groups.items():
         for m in sorted(members, key=lambda r: r["seed"]):
             rates = [format_rate(stage_rate(m["episodes"], s)) for s in STAGES.values()]
-            lines.append(f"| {_label(policy, collection)} | {dataset} | {m['seed']} | " + " | ".join(rates) + " |")
+            lines.append(
+                f"| {_label(policy, collection)} | {dataset} | {m['seed']} | " + " | ".join(rates) + " |"
+            )
         if len(members) > 1:
             episodes = [e for m in members for e in m["episodes"]]
             rates = [format_rate(stage_rate(episodes, s)) for s in STAGES.values()]
             seeds = ", ".join(str(m["seed"]) for m in sorted(members, key=lambda r: r["seed"]))
-            lines.append(f"| {_label(policy, collection)} | {dataset} | **pooled ({seeds})** | "
-                         + " | ".join(f"**{r}**" for r in rates) + " |")
-    lines += ["", "## Constrained minus Normal, pooled over the seeds both have "
-              "(Newcombe 95 % interval, Fisher's exact two-sided p)", "",
-              "| policy | seeds | take | pass | insert |", "|---|---|---|---|---|"]
+            lines.append(
+                f"| {_label(policy, collection)} | {dataset} | **pooled ({seeds})** | "
+                + " | ".join(f"**{r}**" for r in rates)
+                + " |"
+            )
+    lines += [
+        "",
+        "## Constrained minus Normal, pooled over the seeds both have "
+        "(Newcombe 95 % interval, Fisher's exact two-sided p)",
+        "",
+        "| policy | seeds | take | pass | insert |",
+        "|---|---|---|---|---|",
+    ]
     pairs = sorted({(p, c) for p, c, _ in groups})
     for policy, collection in pairs:
-        difference = paired_difference(groups.get((policy, collection, "constrained"), []),
-                                       groups.get((policy, collection, "normal"), []))
+        difference = paired_difference(
+            groups.get((policy, collection, "constrained"), []),
+            groups.get((policy, collection, "normal"), []),
+        )
         if difference is None:
             continue
         seeds, n, cells = difference
-        lines.append(f"| {_label(policy, collection)} | {', '.join(map(str, seeds))} (n = {n} each) | "
-                     + " | ".join(cells) + " |")
-    lines += ["", "## Cost and contact forces", "",
-              "| policy | dataset | training seed | updates | training (min) | s / update | mean load (1 min) "
-              "| select_action mean / max (ms) | final loss | largest forceps force on board or peg, median / max (N) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {_label(policy, collection)} | {', '.join(map(str, seeds))} (n = {n} each) | "
+            + " | ".join(cells)
+            + " |"
+        )
+    lines += [
+        "",
+        "## Cost and contact forces",
+        "",
+        "| policy | dataset | training seed | updates | training (min) | s / update | mean load (1 min) "
+        "| select_action mean / max (ms) | final loss | largest forceps force on board or peg, median / max (N) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for (policy, collection, dataset), members in groups.items():
         for m in sorted(members, key=lambda r: r["seed"]):
             loads = [s["mean_load_1min"] for s in m["train_segments"] if s["mean_load_1min"] is not None]
@@ -128,13 +155,19 @@ def table_markdown(results: list[dict]) -> str:
             latency = m["select_action_ms"]
             threads = latency.get("torch_threads")  # earlier results timed it on PyTorch's default threads
             threads = f", {threads} thread{'s' if threads != 1 else ''}" if threads else ", default threads"
-            lines.append(f"| {_label(policy, collection)} | {dataset} | {m['seed']} | {m['updates']} | "
-                         f"{m['train_seconds'] / 60:.1f} | {m['seconds_per_update']:.2f} | {load} | "
-                         f"{latency['mean_ms']:.2f} / {latency['max_ms']:.1f}{threads} | {loss} | "
-                         f"{np.median(forces):.2f} / {np.max(forces):.2f} |")
+            lines.append(
+                f"| {_label(policy, collection)} | {dataset} | {m['seed']} | {m['updates']} | "
+                f"{m['train_seconds'] / 60:.1f} | {m['seconds_per_update']:.2f} | {load} | "
+                f"{latency['mean_ms']:.2f} / {latency['max_ms']:.1f}{threads} | {loss} | "
+                f"{np.median(forces):.2f} / {np.max(forces):.2f} |"
+            )
     datasets = {(r["collection"]["name"], r["dataset"]): r["dataset_hash"][:12] for r in results}
-    lines += ["", "Datasets (sha256 of data/ and videos/, first 12 hex digits): "
-              + ", ".join(f"{c}/{d} `{h}`" for (c, d), h in sorted(datasets.items())) + "."]
+    lines += [
+        "",
+        "Datasets (sha256 of data/ and videos/, first 12 hex digits): "
+        + ", ".join(f"{c}/{d} `{h}`" for (c, d), h in sorted(datasets.items()))
+        + ".",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -147,7 +180,9 @@ def plot_success(results: list[dict], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     groups = pooled(results)
-    panels = sorted({(p, c) for p, c, _ in groups}, key=lambda pc: [r["policy"] for r in results].index(pc[0]))
+    panels = sorted(
+        {(p, c) for p, c, _ in groups}, key=lambda pc: [r["policy"] for r in results].index(pc[0])
+    )
     fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.0), sharey=True, squeeze=False)
     colours = {"constrained": "#1f77b4", "normal": "#ff7f0e"}
     width = 0.38
@@ -162,8 +197,15 @@ def plot_success(results: list[dict], path: Path) -> Path:
             x = np.arange(len(STAGES)) + (j - 0.5) * width
             values = np.array([r.value for r in rates])
             errors = np.array([[r.value - r.low for r in rates], [r.high - r.value for r in rates]])
-            ax.bar(x, values * 100, width, yerr=errors * 100, capsize=3, color=colours[mode],
-                   label=mode.capitalize())
+            ax.bar(
+                x,
+                values * 100,
+                width,
+                yerr=errors * 100,
+                capsize=3,
+                color=colours[mode],
+                label=mode.capitalize(),
+            )
             counts.append(f"{mode[0].upper()} n={len(episodes)}")
         ax.set_xticks(np.arange(len(STAGES)), list(STAGES))
         ax.set_title(f"{_label(policy, collection)}\n{', '.join(counts)}", fontsize=9)
@@ -174,8 +216,14 @@ def plot_success(results: list[dict], path: Path) -> Path:
     for ax in axes[0]:
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             handles.setdefault(label, handle)
-    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=len(handles), fontsize=8,
-               frameon=False)
+    fig.legend(
+        list(handles.values()),
+        list(handles),
+        loc="lower center",
+        ncol=len(handles),
+        fontsize=8,
+        frameon=False,
+    )
     fig.tight_layout(rect=(0, 0.07, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     metadata = {"CreationDate": None} if path.suffix == ".pdf" else {}  # the same results give the same file

@@ -58,12 +58,23 @@ def train_command(cell: Cell, root: Path, output_dir: Path) -> list[str]:
     window = longest_episode_frames(root) - 1
     extra = [a.format(longest_episode_frames_minus_1=window) for a in policy.args]
     return [
-        sys.executable, *TRAIN_MODULE,
-        f"--policy.type={policy.type}", f"--dataset.repo_id={repo_id(cell.collection, cell.dataset)}",
-        f"--dataset.root={root}", f"--dataset.video_backend={VIDEO_BACKEND}", "--policy.device=cpu",
-        "--policy.push_to_hub=false", f"--batch_size={policy.batch_size}", f"--num_workers={policy.num_workers}",
-        f"--seed={cell.seed}", f"--steps={policy.steps}", f"--save_freq={policy.save_freq}",
-        f"--log_freq={LOG_FREQ}", "--wandb.enable=false", f"--output_dir={output_dir}", *extra,
+        sys.executable,
+        *TRAIN_MODULE,
+        f"--policy.type={policy.type}",
+        f"--dataset.repo_id={repo_id(cell.collection, cell.dataset)}",
+        f"--dataset.root={root}",
+        f"--dataset.video_backend={VIDEO_BACKEND}",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        f"--batch_size={policy.batch_size}",
+        f"--num_workers={policy.num_workers}",
+        f"--seed={cell.seed}",
+        f"--steps={policy.steps}",
+        f"--save_freq={policy.save_freq}",
+        f"--log_freq={LOG_FREQ}",
+        "--wandb.enable=false",
+        f"--output_dir={output_dir}",
+        *extra,
     ]
 
 
@@ -95,13 +106,19 @@ class _LoadSampler:
         self._thread.join()
 
 
-def _run_training(command: list[str], log_path: Path, total_steps: int, start_step: int, desc: str
-                  ) -> list[tuple[int, float]]:
+def _run_training(
+    command: list[str], log_path: Path, total_steps: int, start_step: int, desc: str
+) -> list[tuple[int, float]]:
     """Run ``lerobot-train``, its output appended to ``log_path``; returns (step, loss) of its log lines."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     losses = []
-    with log_path.open("a") as log, tqdm(total=total_steps, initial=start_step, desc=desc, unit="update") as bar:
-        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    with (
+        log_path.open("a") as log,
+        tqdm(total=total_steps, initial=start_step, desc=desc, unit="update") as bar,
+    ):
+        process = subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+        )
         for line in process.stdout:
             log.write(line)
             log.flush()
@@ -117,13 +134,18 @@ def _run_training(command: list[str], log_path: Path, total_steps: int, start_st
 
 def code_state() -> dict:
     """The commit of this checkout and whether tracked files differ from it."""
-    return {"commit": _git("rev-parse", "HEAD"), "dirty": bool(_git("status", "--porcelain", "--untracked-files=no"))}
+    return {
+        "commit": _git("rev-parse", "HEAD"),
+        "dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
+    }
 
 
 def _git(*args: str) -> str:
     root = Path(lerobot_fls.__file__).resolve().parent.parent
     try:
-        return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
+        return subprocess.run(
+            ["git", *args], cwd=root, capture_output=True, text=True, check=True
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return ""
 
@@ -131,35 +153,50 @@ def _git(*args: str) -> str:
 def _versions() -> dict:
     from importlib.metadata import version
 
-    return {name: version(name) for name in ("lerobot", "torch", "mujoco", "lerobot_fls", "lerobot_policy_rnnpb")}
+    return {
+        name: version(name) for name in ("lerobot", "torch", "mujoco", "lerobot_fls", "lerobot_policy_rnnpb")
+    }
 
 
 def _machine() -> dict:
     cpu = platform.processor()
     try:
-        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                   if line.startswith("model name"))
+        cpu = next(
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith("model name")
+        )
     except (OSError, StopIteration):
         pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()}
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+    }
 
 
 def _check_same_setup(started: list[str], now: list[str], output_dir: Path) -> None:
     """Refuse to resume a training that the spec has since changed (the update count aside)."""
+
     def setup(command: list[str]) -> list[str]:
         return [a for a in command[1:] if not a.startswith("--steps=")]
 
     if setup(started) != setup(now):
         changed = sorted(set(setup(started)) ^ set(setup(now)))
-        raise SpecError(f"{output_dir} was started with other settings than the spec's now ({changed}); "
-                        "remove it to train the cell afresh")
+        raise SpecError(
+            f"{output_dir} was started with other settings than the spec's now ({changed}); "
+            "remove it to train the cell afresh"
+        )
 
 
 def train_cell(spec: ExperimentSpec, cell: Cell, root: Path) -> dict:
     """Train ``cell`` to its update count (resuming a partial run); returns the training record."""
     output_dir = spec.outputs_dir / "train" / cell.name
     progress_path = output_dir.with_name(cell.name + ".progress.json")
-    progress = json.loads(progress_path.read_text()) if progress_path.is_file() else {"segments": [], "losses": []}
+    progress = (
+        json.loads(progress_path.read_text()) if progress_path.is_file() else {"segments": [], "losses": []}
+    )
     done_step = _last_checkpoint_step(output_dir)
     if done_step is None:  # nothing to resume: start afresh
         shutil.rmtree(output_dir, ignore_errors=True)
@@ -171,17 +208,32 @@ def train_cell(spec: ExperimentSpec, cell: Cell, root: Path) -> dict:
         else:
             _check_same_setup(progress.get("command", []), train_command(cell, root, output_dir), output_dir)
             config = output_dir / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
-            command = [sys.executable, *TRAIN_MODULE, f"--config_path={config}", "--resume=true",
-                       f"--steps={cell.policy.steps}"]
+            command = [
+                sys.executable,
+                *TRAIN_MODULE,
+                f"--config_path={config}",
+                "--resume=true",
+                f"--steps={cell.policy.steps}",
+            ]
         output_dir.parent.mkdir(parents=True, exist_ok=True)
         start = time.perf_counter()
         with _LoadSampler() as load:
-            losses = _run_training(command, output_dir.with_name(cell.name + ".log"), cell.policy.steps,
-                                   done_step or 0, cell.name)
+            losses = _run_training(
+                command,
+                output_dir.with_name(cell.name + ".log"),
+                cell.policy.steps,
+                done_step or 0,
+                cell.name,
+            )
         seconds = time.perf_counter() - start
         progress["losses"] = [loss for loss in progress["losses"] if loss[0] <= (done_step or 0)] + losses
-        progress["segments"].append({"from_step": done_step or 0, "seconds": seconds,
-                                     "mean_load_1min": sum(load.samples) / len(load.samples) if load.samples else None})
+        progress["segments"].append(
+            {
+                "from_step": done_step or 0,
+                "seconds": seconds,
+                "mean_load_1min": sum(load.samples) / len(load.samples) if load.samples else None,
+            }
+        )
         progress_path.write_text(json.dumps(progress, indent=2))
     checkpoint = output_dir / "checkpoints" / "last" / "pretrained_model"
     return {"checkpoint": checkpoint, "progress": progress}
@@ -191,11 +243,16 @@ def _check_same_data(spec: ExperimentSpec, cell: Cell, data_hash: str) -> None:
     """Refuse to add a cell trained on other data than the committed cells of its dataset."""
     for path in sorted(spec.cells_dir.glob("*.json")):
         other = json.loads(path.read_text())
-        if other["collection"]["name"] == cell.collection.name and other["dataset"] == cell.dataset \
-                and other["dataset_hash"] != data_hash:
-            raise SpecError(f"the {cell.dataset} dataset of collection {cell.collection.name!r} made here (sha256 "
-                            f"{data_hash[:12]}) differs from the one {path.name} was trained on "
-                            f"({other['dataset_hash'][:12]}): results of different data would be mixed")
+        if (
+            other["collection"]["name"] == cell.collection.name
+            and other["dataset"] == cell.dataset
+            and other["dataset_hash"] != data_hash
+        ):
+            raise SpecError(
+                f"the {cell.dataset} dataset of collection {cell.collection.name!r} made here (sha256 "
+                f"{data_hash[:12]}) differs from the one {path.name} was trained on "
+                f"({other['dataset_hash'][:12]}): results of different data would be mixed"
+            )
 
 
 def run_cell(spec: ExperimentSpec, cell: Cell) -> Path:
@@ -209,11 +266,19 @@ def run_cell(spec: ExperimentSpec, cell: Cell) -> Path:
     evaluation_dir = spec.outputs_dir / "eval" / cell.name
     ev = spec.evaluation
     start = time.perf_counter()
-    report = evaluate_policy(checkpoint, evaluation_dir, episodes_per_peg=ev.episodes_per_peg, seed=ev.first_seed,
-                             batch_size=ev.batch_size, episode_length=ev.episode_length,
-                             torch_threads=ev.torch_threads)
+    report = evaluate_policy(
+        checkpoint,
+        evaluation_dir,
+        episodes_per_peg=ev.episodes_per_peg,
+        seed=ev.first_seed,
+        batch_size=ev.batch_size,
+        episode_length=ev.episode_length,
+        torch_threads=ev.torch_threads,
+    )
     evaluation_seconds = time.perf_counter() - start
-    latency = checkpoint_select_action_ms(str(checkpoint), steps=ev.latency_steps, torch_threads=ev.torch_threads)
+    latency = checkpoint_select_action_ms(
+        str(checkpoint), steps=ev.latency_steps, torch_threads=ev.torch_threads
+    )
     episodes = episode_records(report)
     train_seconds = sum(s["seconds"] for s in progress["segments"])
     result = {
@@ -231,7 +296,7 @@ def run_cell(spec: ExperimentSpec, cell: Cell) -> Path:
         "train_segments": progress["segments"],
         "final_loss": progress["losses"][-1][1] if progress["losses"] else None,
         "losses": progress["losses"],
-        "train_command": ["lerobot-train", *progress["command"][1 + len(TRAIN_MODULE):]],
+        "train_command": ["lerobot-train", *progress["command"][1 + len(TRAIN_MODULE) :]],
         "policy_config": json.loads((checkpoint / "config.json").read_text()),
         "dataset_root": str(root),
         "dataset_hash": data_hash,

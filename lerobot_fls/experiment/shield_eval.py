@@ -23,8 +23,22 @@ from lerobot_fls.experiment.report import STAGES, format_rate, paired_difference
 from lerobot_fls.experiment.runner import code_state, train_cell
 from lerobot_fls.experiment.spec import ExperimentSpec, ShieldSpec, SpecError
 
-KEPT_KEYS = ("cell", "policy", "policy_type", "dataset", "collection", "seed", "updates", "batch_size",
-             "train_seconds", "dataset_hash", "evaluation", "code_commit", "versions", "machine")
+KEPT_KEYS = (
+    "cell",
+    "policy",
+    "policy_type",
+    "dataset",
+    "collection",
+    "seed",
+    "updates",
+    "batch_size",
+    "train_seconds",
+    "dataset_hash",
+    "evaluation",
+    "code_commit",
+    "versions",
+    "machine",
+)
 """Top-level keys a shield result takes over from the cell's paper result."""
 
 
@@ -47,8 +61,11 @@ def run_shield(spec: ExperimentSpec) -> list[Path]:
         if spec.result_path(cell).is_file():
             cells.append(cell)
         else:
-            print(f"skipped {cell.name}: it has no result under {spec.cells_dir} yet (fls experiment run --cell "
-                  f"{cell.name})", flush=True)
+            print(
+                f"skipped {cell.name}: it has no result under {spec.cells_dir} yet (fls experiment run --cell "
+                f"{cell.name})",
+                flush=True,
+            )
     written = []
     for cell in cells:
         todo = [m for m in shield.modes if not result_path(spec, cell.name, m).is_file()]
@@ -61,13 +78,23 @@ def run_shield(spec: ExperimentSpec) -> list[Path]:
         ev = spec.evaluation
         for mode in todo:
             print(f"== shield {mode}: {cell.name}", flush=True)
-            report = evaluate_policy(checkpoint, spec.outputs_dir / "shield" / f"{cell.name}_{mode}",
-                                     episodes_per_peg=ev.episodes_per_peg, seed=ev.first_seed,
-                                     batch_size=ev.batch_size, episode_length=ev.episode_length,
-                                     torch_threads=ev.torch_threads, shield=(constraints, mode))
+            report = evaluate_policy(
+                checkpoint,
+                spec.outputs_dir / "shield" / f"{cell.name}_{mode}",
+                episodes_per_peg=ev.episodes_per_peg,
+                seed=ev.first_seed,
+                batch_size=ev.batch_size,
+                episode_length=ev.episode_length,
+                torch_threads=ev.torch_threads,
+                shield=(constraints, mode),
+            )
             result = {key: paper[key] for key in KEPT_KEYS} | {
-                "shield": mode, "constraints": str(constraints), "evaluation_code": code_state(),
-                "stage_rates": report["stage_rates"], "episodes": episode_records(report)}
+                "shield": mode,
+                "constraints": str(constraints),
+                "evaluation_code": code_state(),
+                "stage_rates": report["stage_rates"],
+                "episodes": episode_records(report),
+            }
             path = result_path(spec, cell.name, mode)
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(result, indent=2) + "\n")
@@ -77,8 +104,12 @@ def run_shield(spec: ExperimentSpec) -> list[Path]:
 
 def load_shield_results(spec: ExperimentSpec) -> list[dict]:
     shield = _shield_spec(spec)
-    return [json.loads(result_path(spec, c, m).read_text()) for c in shield.cells for m in shield.modes
-            if result_path(spec, c, m).is_file()]
+    return [
+        json.loads(result_path(spec, c, m).read_text())
+        for c in shield.cells
+        for m in shield.modes
+        if result_path(spec, c, m).is_file()
+    ]
 
 
 def _depth_below_band_mm(episodes: list[dict]) -> str:
@@ -93,11 +124,14 @@ def _depth_below_band_mm(episodes: list[dict]) -> str:
 def shield_markdown(results: list[dict]) -> str:
     """Per cell and mode: stage k/n (Wilson 95 %), the safety figures; then Constrained minus Normal
     per (policy, mode) and stage, over the seeds both have."""
-    lines = ["## Success and safety per shield mode", "",
-             "| policy | dataset | seed | shield | take | pass | insert | steps changed, mean | largest correction (mm) "
-             "| steps with a tip below its band, mean | deepest a tip went below its band, median / max (mm) "
-             "| forceps force on board or peg, median / max (N) | unplaced jaw events |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "## Success and safety per shield mode",
+        "",
+        "| policy | dataset | seed | shield | take | pass | insert | steps changed, mean | largest correction (mm) "
+        "| steps with a tip below its band, mean | deepest a tip went below its band, median / max (mm) "
+        "| forceps force on board or peg, median / max (N) | unplaced jaw events |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in results:
         e = r["episodes"]
         rates = [stage_rate(e, s) for s in STAGES.values()]
@@ -107,9 +141,15 @@ def shield_markdown(results: list[dict]) -> str:
             + " | ".join(format_rate(x) for x in rates)
             + f" | {np.mean([x['shield_steps'] for x in e]):.1f} | {1e3 * max(x['max_correction_m'] for x in e):.1f}"
             f" | {np.mean([x['steps_below_band'] for x in e]):.1f} | {_depth_below_band_mm(e)}"
-            f" | {np.median(forces):.2f} / {np.max(forces):.2f} | {sum(x['unexpected_jaw_events'] for x in e)} |")
-    lines += ["", "## Constrained minus Normal per shield mode (Newcombe 95 % interval, Fisher's exact p)", "",
-              "| policy | shield | seeds | " + " | ".join(STAGES) + " |", "|---|---|---|" + "---|" * len(STAGES)]
+            f" | {np.median(forces):.2f} / {np.max(forces):.2f} | {sum(x['unexpected_jaw_events'] for x in e)} |"
+        )
+    lines += [
+        "",
+        "## Constrained minus Normal per shield mode (Newcombe 95 % interval, Fisher's exact p)",
+        "",
+        "| policy | shield | seeds | " + " | ".join(STAGES) + " |",
+        "|---|---|---|" + "---|" * len(STAGES),
+    ]
     groups: dict[tuple, dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for r in results:
         groups[(r["policy"], r["shield"])][r["dataset"]].append(r)
@@ -139,11 +179,17 @@ def plot_shield(results: list[dict], path: Path) -> Path:
         x = np.arange(len(modes)) + (j - (len(labels) - 1) / 2) * width
         rates = [stage_rate(rows[m]["episodes"], STAGES["insert"]) if m in rows else None for m in modes]
         values = np.array([r.value if r else np.nan for r in rates]) * 100
-        errors = np.array([[r.value - r.low if r else 0 for r in rates], [r.high - r.value if r else 0 for r in rates]])
+        errors = np.array(
+            [[r.value - r.low if r else 0 for r in rates], [r.high - r.value if r else 0 for r in rates]]
+        )
         ax_rate.bar(x, values, width, yerr=errors * 100, capsize=2, label=label)
         present = [i for i, m in enumerate(modes) if m in rows]
-        ax_force.boxplot([[e["max_contact_force_n"] for e in rows[modes[i]]["episodes"]] for i in present],
-                         positions=x[present], widths=width * 0.9, manage_ticks=False)
+        ax_force.boxplot(
+            [[e["max_contact_force_n"] for e in rows[modes[i]]["episodes"]] for i in present],
+            positions=x[present],
+            widths=width * 0.9,
+            manage_ticks=False,
+        )
     for ax in (ax_rate, ax_force):
         ax.set_xticks(np.arange(len(modes)), modes)
         ax.set_xlabel("shield")
@@ -151,7 +197,9 @@ def plot_shield(results: list[dict], path: Path) -> Path:
     ax_rate.set_ylabel("insert rate (%)")
     ax_rate.set_ylim(0, 105)
     ax_force.set_ylabel("largest forceps force on board or peg (N)")
-    fig.legend(*ax_rate.get_legend_handles_labels(), loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    fig.legend(
+        *ax_rate.get_legend_handles_labels(), loc="lower center", ncol=len(labels), fontsize=8, frameon=False
+    )
     fig.tight_layout(rect=(0, 0.08, 1, 1))
     fig.savefig(path, dpi=150, metadata={"CreationDate": None} if path.suffix == ".pdf" else {})
     plt.close(fig)

@@ -156,7 +156,9 @@ def load_spec(path: str | Path, outputs_dir: str | Path | None = None) -> Experi
     for key in ("outputs", "collections", "policies", "evaluation", "cells"):
         if key not in raw:
             raise SpecError(f"{path} has no [{key}] entry")
-    collections = {n: _build(Collection, n, t, f"{path} [collections.{n}]") for n, t in raw["collections"].items()}
+    collections = {
+        n: _build(Collection, n, t, f"{path} [collections.{n}]") for n, t in raw["collections"].items()
+    }
     policies = {}
     for name, table in raw["policies"].items():
         table = dict(table, args=tuple(table.get("args", ())))
@@ -177,8 +179,10 @@ def load_spec(path: str | Path, outputs_dir: str | Path | None = None) -> Experi
             raise SpecError(f"{where}: policy {entry.get('policy')!r} is not one of {sorted(policies)}")
         collection = collections.get(entry.get("collection", DEFAULT_COLLECTION))
         if collection is None:
-            raise SpecError(f"{where}: collection {entry.get('collection', DEFAULT_COLLECTION)!r} is not one of "
-                            f"{sorted(collections)}")
+            raise SpecError(
+                f"{where}: collection {entry.get('collection', DEFAULT_COLLECTION)!r} is not one of "
+                f"{sorted(collections)}"
+            )
         datasets = entry.get("datasets", [])
         for dataset in datasets:
             if dataset not in MODES:
@@ -194,8 +198,16 @@ def load_spec(path: str | Path, outputs_dir: str | Path | None = None) -> Experi
     depth_sweep = None
     if "depth_sweep" in raw:
         table = raw["depth_sweep"]
-        depth_sweep = _build(DepthSweep, "", dict(table, depth_bias_std_m=tuple(table.get("depth_bias_std_m", ())),
-                                                  seeds=tuple(table.get("seeds", ()))), f"{path} [depth_sweep]")
+        depth_sweep = _build(
+            DepthSweep,
+            "",
+            dict(
+                table,
+                depth_bias_std_m=tuple(table.get("depth_bias_std_m", ())),
+                seeds=tuple(table.get("seeds", ())),
+            ),
+            f"{path} [depth_sweep]",
+        )
         if not depth_sweep.depth_bias_std_m or not depth_sweep.seeds:
             raise SpecError(f"{path} [depth_sweep] needs at least one depth_bias_std_m and one seed")
         if min(depth_sweep.depth_bias_std_m) < 0:
@@ -206,8 +218,11 @@ def load_spec(path: str | Path, outputs_dir: str | Path | None = None) -> Experi
         unknown = set(table) - {"cells", "modes", "results"}
         if unknown or "results" not in table:
             raise SpecError(f"{path} [shield] needs cells, modes and results (got {sorted(table)})")
-        shield = ShieldSpec(tuple(table.get("cells", ())), tuple(table.get("modes", SHIELD_MODES)),
-                            Path(os.path.normpath(path.parent / table["results"])))
+        shield = ShieldSpec(
+            tuple(table.get("cells", ())),
+            tuple(table.get("modes", SHIELD_MODES)),
+            Path(os.path.normpath(path.parent / table["results"])),
+        )
         bad_modes = [m for m in shield.modes if m not in SHIELD_MODES]
         if bad_modes:
             raise SpecError(f"{path} [shield] modes {bad_modes} are not among {SHIELD_MODES}")

@@ -148,8 +148,16 @@ class RNNPBConfig(PreTrainedConfig):
             dims = getattr(self, name)
             if len(dims) == 0 or min(dims) <= 0:
                 raise ValueError(f"{name} must be a non-empty list of positive sizes, got {dims}")
-        for name in ("ae_hidden_dim", "latent_dim", "lstm_dim", "lstm_layers", "pb_dim", "sequence_length",
-                     "reconstruction_frames", "action_horizon"):
+        for name in (
+            "ae_hidden_dim",
+            "latent_dim",
+            "lstm_dim",
+            "lstm_layers",
+            "pb_dim",
+            "sequence_length",
+            "reconstruction_frames",
+            "action_horizon",
+        ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.num_train_episodes is not None and self.num_train_episodes <= 0:
@@ -173,7 +181,9 @@ class RNNPBConfig(PreTrainedConfig):
         if not 0 <= self.pb_dropout <= 1:
             raise ValueError(f"pb_dropout is a probability in [0, 1], got {self.pb_dropout}")
         if not 0 < self.noise_covariance_momentum <= 1:
-            raise ValueError(f"noise_covariance_momentum must be in (0, 1], got {self.noise_covariance_momentum}")
+            raise ValueError(
+                f"noise_covariance_momentum must be in (0, 1], got {self.noise_covariance_momentum}"
+            )
         if self.optimizer_lr <= 0:
             raise ValueError(f"optimizer_lr must be positive, got {self.optimizer_lr}")
         if len(set(self.binary_action_indices)) != len(self.binary_action_indices):
@@ -197,7 +207,9 @@ class RNNPBConfig(PreTrainedConfig):
                     "set --policy.image_key to one of them"
                 )
         elif self.image_key not in cameras:
-            raise ValueError(f"image_key {self.image_key!r} is not a camera input; cameras: {sorted(cameras)}")
+            raise ValueError(
+                f"image_key {self.image_key!r} is not a camera input; cameras: {sorted(cameras)}"
+            )
         if cameras[self.camera_key].shape[0] != 3:
             raise ValueError(f"{self.camera_key} must be RGB (3, H, W), got {cameras[self.camera_key].shape}")
         state = self.robot_state_feature

@@ -22,8 +22,6 @@ from typing import NamedTuple
 import gymnasium as gym
 import numpy as np
 import torch
-from torch import Tensor
-
 from lerobot import envs
 from lerobot.configs import PreTrainedConfig, parser
 from lerobot.envs.factory import make_env, make_env_pre_post_processors
@@ -32,6 +30,7 @@ from lerobot.scripts.lerobot_eval import rollout
 from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot.utils.random_utils import set_seed
 from lerobot.utils.utils import init_logging
+from torch import Tensor
 
 from .modeling_rnnpb import RNNPBPolicy
 
@@ -115,9 +114,17 @@ def fit_pca_2d(x: Tensor) -> PCA2D:
     return PCA2D(mean, components, explained)
 
 
-def record_rollouts(env: gym.vector.VectorEnv, policy: RNNPBPolicy, preprocessor, postprocessor,
-                    env_preprocessor, env_postprocessor, seeds: list[int], group_by: str | None,
-                    lstm_layer: int | None = None) -> Rollouts:
+def record_rollouts(
+    env: gym.vector.VectorEnv,
+    policy: RNNPBPolicy,
+    preprocessor,
+    postprocessor,
+    env_preprocessor,
+    env_postprocessor,
+    seeds: list[int],
+    group_by: str | None,
+    lstm_layer: int | None = None,
+) -> Rollouts:
     """One batch of rollouts (``env.num_envs == len(seeds)``) recording the LSTM's h after every step."""
     steps: list[Tensor] = []
     groups: list[str] = [f"seed {seed}" for seed in seeds]
@@ -129,15 +136,24 @@ def record_rollouts(env: gym.vector.VectorEnv, policy: RNNPBPolicy, preprocessor
         h = h[lstm_layer : lstm_layer + 1] if lstm_layer is not None else h
         steps.append(h.permute(1, 0, 2).reshape(h.shape[1], -1).detach().to("cpu", torch.float32).clone())
 
-    data = rollout(env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor, seeds=seeds,
-                   predicted_latents_callback=record)
+    data = rollout(
+        env,
+        policy,
+        env_preprocessor,
+        env_postprocessor,
+        preprocessor,
+        postprocessor,
+        seeds=seeds,
+        predicted_latents_callback=record,
+    )
     done = data["done"]  # (B, T) cumulative
     lengths = torch.where(done.any(dim=1), done.int().argmax(dim=1) + 1, done.shape[1])
     return Rollouts(torch.stack(steps, dim=1), lengths, groups, data["success"].any(dim=1))
 
 
-def plot_latent_trajectories(trajectories: list[tuple[str, np.ndarray]], explained_ratio: np.ndarray,
-                             path: Path) -> None:
+def plot_latent_trajectories(
+    trajectories: list[tuple[str, np.ndarray]], explained_ratio: np.ndarray, path: Path
+) -> None:
     """Draws each (label, (T, 2) points) as a line through points coloured by time step, its start circled in
     black; saves the figure to ``path``."""
     from matplotlib.colors import Normalize
@@ -150,10 +166,26 @@ def plot_latent_trajectories(trajectories: list[tuple[str, np.ndarray]], explain
     scatter = None
     for i, (label, points) in enumerate(trajectories):
         ax.plot(points[:, 0], points[:, 1], color="0.75", linewidth=0.8, zorder=1)
-        scatter = ax.scatter(points[:, 0], points[:, 1], c=np.arange(len(points)), cmap="viridis", norm=norm,
-                             s=14, marker=markers[i % len(markers)], label=label, zorder=2)
-        ax.scatter(points[:1, 0], points[:1, 1], s=60, marker=markers[i % len(markers)], facecolors="none",
-                   edgecolors="black", zorder=3)
+        scatter = ax.scatter(
+            points[:, 0],
+            points[:, 1],
+            c=np.arange(len(points)),
+            cmap="viridis",
+            norm=norm,
+            s=14,
+            marker=markers[i % len(markers)],
+            label=label,
+            zorder=2,
+        )
+        ax.scatter(
+            points[:1, 0],
+            points[:1, 1],
+            s=60,
+            marker=markers[i % len(markers)],
+            facecolors="none",
+            edgecolors="black",
+            zorder=3,
+        )
     fig.colorbar(scatter, ax=ax, label="time step")
     ax.set_xlabel(f"PC1 ({100 * explained_ratio[0]:.0f} % of variance)")
     ax.set_ylabel(f"PC2 ({100 * explained_ratio[1]:.0f} % of variance)")
@@ -176,7 +208,9 @@ def latent_pca_main(cfg: LatentPCAConfig) -> dict:
     if cfg.policy is None:
         raise ValueError("give the checkpoint with --policy.path=.../pretrained_model")
     set_seed(cfg.seed)
-    vector_envs = [vec for suite in make_env(cfg.env, n_envs=cfg.n_episodes).values() for vec in suite.values()]
+    vector_envs = [
+        vec for suite in make_env(cfg.env, n_envs=cfg.n_episodes).values() for vec in suite.values()
+    ]
     if len(vector_envs) != 1:
         raise ValueError(f"the env config makes {len(vector_envs)} tasks; choose one")
     env = vector_envs[0]
@@ -186,14 +220,24 @@ def latent_pca_main(cfg: LatentPCAConfig) -> dict:
             raise TypeError(f"the LSTM state is an RNNPB policy's; {cfg.policy.type} has none")
         policy.eval()
         preprocessor, postprocessor = make_pre_post_processors(
-            cfg.policy, pretrained_path=cfg.policy.pretrained_path,
+            cfg.policy,
+            pretrained_path=cfg.policy.pretrained_path,
             preprocessor_overrides={"device_processor": {"device": str(policy.config.device)}},
         )
         env_preprocessor, env_postprocessor = make_env_pre_post_processors(cfg.env, cfg.policy)
         seeds = list(range(cfg.seed, cfg.seed + cfg.n_episodes))
         with torch.no_grad():
-            rollouts = record_rollouts(env, policy, preprocessor, postprocessor, env_preprocessor,
-                                       env_postprocessor, seeds, cfg.group_by, cfg.lstm_layer)
+            rollouts = record_rollouts(
+                env,
+                policy,
+                preprocessor,
+                postprocessor,
+                env_preprocessor,
+                env_postprocessor,
+                seeds,
+                cfg.group_by,
+                cfg.lstm_layer,
+            )
     finally:
         env.close()
 
@@ -202,10 +246,19 @@ def latent_pca_main(cfg: LatentPCAConfig) -> dict:
     projected = pca.project(rollouts.hidden.to(torch.float64)).numpy()  # (B, T, 2)
     drawn = first_of_each_group(rollouts.groups)
     cfg.output_dir.mkdir(parents=True, exist_ok=True)
-    plot_latent_trajectories([(rollouts.groups[i], projected[i, : rollouts.lengths[i]]) for i in drawn],
-                             pca.explained_ratio.numpy(), cfg.output_dir / "latent_pca.png")
-    np.savez(cfg.output_dir / "latent_pca.npz", hidden=rollouts.hidden.numpy(), lengths=rollouts.lengths.numpy(),
-             projected=projected, drawn=np.array(drawn), explained_ratio=pca.explained_ratio.numpy())
+    plot_latent_trajectories(
+        [(rollouts.groups[i], projected[i, : rollouts.lengths[i]]) for i in drawn],
+        pca.explained_ratio.numpy(),
+        cfg.output_dir / "latent_pca.png",
+    )
+    np.savez(
+        cfg.output_dir / "latent_pca.npz",
+        hidden=rollouts.hidden.numpy(),
+        lengths=rollouts.lengths.numpy(),
+        projected=projected,
+        drawn=np.array(drawn),
+        explained_ratio=pca.explained_ratio.numpy(),
+    )
     summary = {
         "seeds": seeds,
         "groups": rollouts.groups,

@@ -12,11 +12,10 @@ from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F  # noqa: N812
-from torch import Tensor, nn
-
 from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor, nn
 
 from .configuration_rnnpb import RNNPBConfig
 
@@ -56,8 +55,9 @@ class ImageAutoencoder(nn.Module):
     latent layer and the output layer, which end in a Sigmoid.
     """
 
-    def __init__(self, image_size: tuple[int, int], channels: tuple[int, ...], hidden_dim: int,
-                 latent_dim: int) -> None:
+    def __init__(
+        self, image_size: tuple[int, int], channels: tuple[int, ...], hidden_dim: int, latent_dim: int
+    ) -> None:
         super().__init__()
         sizes = [tuple(image_size)]
         for _ in channels:
@@ -67,17 +67,28 @@ class ImageAutoencoder(nn.Module):
 
         encoder: list[nn.Module] = []
         for c_in, c_out in zip((3, *channels[:-1]), channels, strict=True):
-            encoder += [nn.Conv2d(c_in, c_out, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU()]
+            encoder += [
+                nn.Conv2d(c_in, c_out, 3, stride=2, padding=1, bias=False),
+                nn.BatchNorm2d(c_out),
+                nn.ReLU(),
+            ]
         encoder += [
             nn.Flatten(),
-            nn.Linear(feature_dim, hidden_dim, bias=False), nn.BatchNorm1d(hidden_dim), nn.ReLU(),
-            nn.Linear(hidden_dim, latent_dim), nn.Sigmoid(),
+            nn.Linear(feature_dim, hidden_dim, bias=False),
+            nn.BatchNorm1d(hidden_dim),
+            nn.ReLU(),
+            nn.Linear(hidden_dim, latent_dim),
+            nn.Sigmoid(),
         ]
         self.encoder = nn.Sequential(*encoder)
 
         decoder: list[nn.Module] = [
-            nn.Linear(latent_dim, hidden_dim, bias=False), nn.BatchNorm1d(hidden_dim), nn.ReLU(),
-            nn.Linear(hidden_dim, feature_dim, bias=False), nn.BatchNorm1d(feature_dim), nn.ReLU(),
+            nn.Linear(latent_dim, hidden_dim, bias=False),
+            nn.BatchNorm1d(hidden_dim),
+            nn.ReLU(),
+            nn.Linear(hidden_dim, feature_dim, bias=False),
+            nn.BatchNorm1d(feature_dim),
+            nn.ReLU(),
             UnflattenChannelsLast(1, feature_shape),
         ]
         # Deconvolution i undoes convolution i; output_padding restores odd/even sizes exactly.
@@ -87,8 +98,11 @@ class ImageAutoencoder(nn.Module):
             in_h, in_w = sizes[i + 1]
             padding = (out_h - 2 * in_h + 1, out_w - 2 * in_w + 1)
             last = i == 0
-            decoder.append(nn.ConvTranspose2d(channels[i], c_outs[i], 3, stride=2, padding=1,
-                                              output_padding=padding, bias=last))
+            decoder.append(
+                nn.ConvTranspose2d(
+                    channels[i], c_outs[i], 3, stride=2, padding=1, output_padding=padding, bias=last
+                )
+            )
             decoder += [nn.Sigmoid()] if last else [nn.BatchNorm2d(c_outs[i]), nn.ReLU()]
         self.decoder = nn.Sequential(*decoder)
 
@@ -114,8 +128,15 @@ class RNNPBNetwork(nn.Module):
     (B, T, input_dim) -> (B, T, output_dim) in (-1, 1), with the LSTM state carried in and out.
     """
 
-    def __init__(self, input_dim: int, output_dim: int, input_dims: tuple[int, ...], lstm_dim: int,
-                 lstm_layers: int, output_dims: tuple[int, ...]) -> None:
+    def __init__(
+        self,
+        input_dim: int,
+        output_dim: int,
+        input_dims: tuple[int, ...],
+        lstm_dim: int,
+        lstm_layers: int,
+        output_dims: tuple[int, ...],
+    ) -> None:
         super().__init__()
         self.input_layers = _tanh_mlp([input_dim, *input_dims])
         self.lstm = nn.LSTM(input_dims[-1], lstm_dim, num_layers=lstm_layers, batch_first=True)
@@ -155,7 +176,9 @@ class RNNPBPolicy(PreTrainedPolicy):
     config_class = RNNPBConfig
     name = "rnnpb"
 
-    def __init__(self, config: RNNPBConfig, dataset_meta: LeRobotDatasetMetadata | None = None, **kwargs) -> None:
+    def __init__(
+        self, config: RNNPBConfig, dataset_meta: LeRobotDatasetMetadata | None = None, **kwargs
+    ) -> None:
         """``dataset_meta`` (passed by ``make_policy``) gives the number of training episodes, one
         parametric bias each; without it ``config.num_train_episodes`` must be set (a checkpoint's is)."""
         super().__init__(config)
@@ -175,21 +198,35 @@ class RNNPBPolicy(PreTrainedPolicy):
                     f"start at the episode's first frame; set --policy.sequence_length={longest_episode - 1}"
                 )
         if config.num_train_episodes is None:
-            raise ValueError("num_train_episodes is unknown: build the policy from a dataset (make_policy) "
-                             "or a checkpoint, or set config.num_train_episodes")
-        if config.execution_pb_episode is not None and config.execution_pb_episode >= config.num_train_episodes:
-            raise ValueError(f"execution_pb_episode={config.execution_pb_episode} is not a training episode "
-                             f"(0..{config.num_train_episodes - 1})")
+            raise ValueError(
+                "num_train_episodes is unknown: build the policy from a dataset (make_policy) "
+                "or a checkpoint, or set config.num_train_episodes"
+            )
+        if (
+            config.execution_pb_episode is not None
+            and config.execution_pb_episode >= config.num_train_episodes
+        ):
+            raise ValueError(
+                f"execution_pb_episode={config.execution_pb_episode} is not a training episode "
+                f"(0..{config.num_train_episodes - 1})"
+            )
         self.config = config
         self.state_dim = config.robot_state_feature.shape[0]
         self.action_dim = config.action_feature.shape[0]
         noised_dim = config.latent_dim + self.state_dim
 
-        self.autoencoder = ImageAutoencoder(config.image_size, config.conv_channels, config.ae_hidden_dim,
-                                            config.latent_dim)
+        self.autoencoder = ImageAutoencoder(
+            config.image_size, config.conv_channels, config.ae_hidden_dim, config.latent_dim
+        )
         output_dim = config.latent_dim + config.action_horizon * self.action_dim  # s_t+1, u_t+1 .. u_t+H
-        self.rnn = RNNPBNetwork(noised_dim + config.pb_dim, output_dim, config.rnn_input_dims, config.lstm_dim,
-                                config.lstm_layers, config.rnn_output_dims)
+        self.rnn = RNNPBNetwork(
+            noised_dim + config.pb_dim,
+            output_dim,
+            config.rnn_input_dims,
+            config.lstm_dim,
+            config.lstm_layers,
+            config.rnn_output_dims,
+        )
         # (num_train_episodes, N_p): p_k of training episode k, zero-initialized.
         self.parametric_bias = nn.Parameter(torch.zeros(config.num_train_episodes, config.pb_dim))
         # Exponential moving averages of the RNN and of the parametric biases over the second stage's
@@ -208,7 +245,8 @@ class RNNPBPolicy(PreTrainedPolicy):
         # computed yet: a frame's latent never changes in the second stage. Not saved.
         self._latent_cache: Tensor | None = None
         self._temporal_ensembler = (
-            None if config.temporal_ensemble_coeff is None
+            None
+            if config.temporal_ensemble_coeff is None
             else ACTTemporalEnsembler(config.temporal_ensemble_coeff, config.action_horizon)
         )
         self.reset()
@@ -259,8 +297,9 @@ class RNNPBPolicy(PreTrainedPolicy):
         """(N, 3, H, W) -> (N, 3, *config.image_size), the autoencoder's input size."""
         if tuple(images.shape[-2:]) == tuple(self.config.image_size):
             return images
-        return F.interpolate(images, size=tuple(self.config.image_size), mode="bilinear", antialias=True,
-                             align_corners=False)
+        return F.interpolate(
+            images, size=tuple(self.config.image_size), mode="bilinear", antialias=True, align_corners=False
+        )
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
@@ -278,7 +317,9 @@ class RNNPBPolicy(PreTrainedPolicy):
         x = torch.cat([latent, state, pb], dim=-1)[:, None]
         rnn = self.rnn_average if self.uses_average else self.rnn
         prediction, self._recurrent_state = rnn(x, self._recurrent_state)
-        return prediction[:, 0, self.config.latent_dim:].reshape(n, self.config.action_horizon, self.action_dim)
+        return prediction[:, 0, self.config.latent_dim :].reshape(
+            n, self.config.action_horizon, self.action_dim
+        )
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
@@ -314,9 +355,13 @@ class RNNPBPolicy(PreTrainedPolicy):
             )
         episodes = batch[EPISODE_INDEX].reshape(-1)
         if episodes.min() < 0 or episodes.max() >= self.config.num_train_episodes:
-            raise ValueError(f"episode_index outside 0..{self.config.num_train_episodes - 1}: the dataset "
-                             "is not the one the policy was built for")
-        valid = ~(batch[f"{key}{PAD_SUFFIX}"] | batch[f"{OBS_STATE}{PAD_SUFFIX}"] | batch[f"{ACTION}{PAD_SUFFIX}"])
+            raise ValueError(
+                f"episode_index outside 0..{self.config.num_train_episodes - 1}: the dataset "
+                "is not the one the policy was built for"
+            )
+        valid = ~(
+            batch[f"{key}{PAD_SUFFIX}"] | batch[f"{OBS_STATE}{PAD_SUFFIX}"] | batch[f"{ACTION}{PAD_SUFFIX}"]
+        )
         first_stage = self.training and self.trains_autoencoder
         if self.training:
             self.training_updates += 1
@@ -352,7 +397,7 @@ class RNNPBPolicy(PreTrainedPolicy):
         action_error = action.new_zeros(())
         action_count = valid.new_zeros((), dtype=torch.long)
         for h in range(min(self.config.action_horizon, frames)):
-            head = prediction[:, : frames - h, n_s + h * self.action_dim:n_s + (h + 1) * self.action_dim]
+            head = prediction[:, : frames - h, n_s + h * self.action_dim : n_s + (h + 1) * self.action_dim]
             head_valid = valid[:, h:] & valid[:, : frames - h]
             action_error = action_error + (((head - action[:, h:]) ** 2).sum(-1) * head_valid).sum()
             action_count = action_count + head_valid.sum() * self.action_dim
@@ -365,8 +410,9 @@ class RNNPBPolicy(PreTrainedPolicy):
         }
 
     @torch.no_grad()
-    def _frozen_latents(self, images: Tensor, image_rows: tuple[Tensor, Tensor], valid: Tensor,
-                        last_index: Tensor | None) -> Tensor:
+    def _frozen_latents(
+        self, images: Tensor, image_rows: tuple[Tensor, Tensor], valid: Tensor, last_index: Tensor | None
+    ) -> Tensor:
         """(N, N_s) latents of the N valid frames ``images[image_rows]`` from the frozen autoencoder.
 
         ``valid`` (B, T+1) is the mask with each prefix's valid frames first; with ``last_index`` (B,),

@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 import torch
-
 from lerobot.configs import FeatureType, NormalizationMode, PipelineFeatureType, PolicyFeature
 from lerobot.processor import (
     PolicyAction,
@@ -77,7 +76,9 @@ def check_dataset_stats(config: RNNPBConfig, dataset_stats: dict[str, dict[str, 
         for name in STATS_NEEDED[mode]:
             shape = np.shape(stats[name])
             if shape[: len(expected)] != tuple(expected) or int(np.prod(shape)) != int(np.prod(expected)):
-                raise ValueError(f"statistic {key}.{name} has shape {shape}, the feature {tuple(feature.shape)}")
+                raise ValueError(
+                    f"statistic {key}.{name} has shape {shape}, the feature {tuple(feature.shape)}"
+                )
 
 
 def make_rnnpb_pre_post_processors(
