@@ -15,6 +15,7 @@ from lerobot.datasets.utils import create_lerobot_dataset_card
 
 from lerobot_fls.haptics import DEVICE_MAX_FORCE_N
 from lerobot_fls.layout import ARMS
+from lerobot_fls.validation import read_validation
 
 LICENSE = "apache-2.0"
 TAGS = ["lerobot-fls", "surgical-robotics", "laparoscopy", "peg-transfer", "simulation"]
@@ -30,7 +31,28 @@ PAPER_BIBTEX = """@inproceedings{kawaharazuka2024fls,
 }"""
 
 
-def _description(repo_id: str, sidecar: dict, image_shape: tuple[int, ...]) -> str:
+def _validation_section(validation: dict | None) -> str:
+    """The card's account of third-party validation (``lerobot_fls.validation``), and what to expect of it."""
+    expected = (
+        "Findings to expect: the jaw dimensions (6, 7) are binary, so validators report values at their "
+        "minimum, discontinuities and unchanging dimensions; in Normal data `feedback_force_z` is zero by "
+        "design (no feedback), which a validator may flag as a possible broken sensor; in Constrained data it "
+        "is zero except while a tip is outside its band, so its non-zero values count as outliers."
+    )
+    if validation is None:
+        return f"### Validation\n\nNot validated here (`datasets_scripts/validate.py` runs lerobot-doctor). {expected}\n"
+    rows = "\n".join(
+        f"| {c['name']} | {c['severity']} | {'; '.join(c['messages']) or '-'} |" for c in validation["checks"]
+    )
+    return (
+        f"### Validation\n\n{validation['tool']} {validation['version']} (`check`), overall "
+        f"**{validation['overall']}**:\n\n| check | result | findings |\n|---|---|---|\n{rows}\n\n{expected}\n"
+    )
+
+
+def _description(
+    repo_id: str, sidecar: dict, image_shape: tuple[int, ...], validation: dict | None = None
+) -> str:
     mode = sidecar["mode"]
     protocol = sidecar["protocol"]
     episodes = sidecar["episodes"]
@@ -91,9 +113,9 @@ kinematics); a monocular endoscope watches. 10 fps; the task string names the so
 | `feedback_force_z` | 2 | force on the left, right device along z (N) while u_(t+1) was produced |
 
 The jaw dimensions of `observation.state` and `action` are binary (open 0, closed 1), as the paper's
-forceps command is: dataset validators that look for smooth signals flag their steps as discontinuities,
-which is expected.
+forceps command is.
 
+{_validation_section(validation)}
 ### How it was made
 
 - Operator: {who}
@@ -123,13 +145,13 @@ clinical or physical setup without validation there.
 def card_kwargs(meta: LeRobotDatasetMetadata, repo_id: str, sidecar: dict) -> dict:
     """The template fields of LeRobot's card for the dataset of ``meta`` published as ``repo_id``: what
     ``LeRobotDataset.push_to_hub(tags=TAGS, license=LICENSE, **card_kwargs(...))`` forwards to
-    ``create_lerobot_dataset_card``."""
+    ``create_lerobot_dataset_card``. Validation findings at the dataset's root are included."""
     shape = tuple(meta.features["observation.images.endoscope"]["shape"])
     return {
         "url": HOMEPAGE,
         "paper": PAPER_URL,
         "citation_bibtex": PAPER_BIBTEX,
-        "dataset_description": _description(repo_id, sidecar, shape),
+        "dataset_description": _description(repo_id, sidecar, shape, read_validation(meta.root)),
     }
 
 

@@ -100,6 +100,26 @@ def test_stats_and_push_dry_run_read_a_collected_dataset(tmp_path, exemplar, cap
         assert part in card, part
     push_with_a_fake_hub(root, card, capsys)
 
+    # Validation findings beside the data (lerobot_fls.validation's file) are reported by the card.
+    findings = {
+        "tool": "lerobot-doctor",
+        "version": "0.2.0",
+        "overall": "WARN",
+        "checks": [
+            {
+                "name": "Data Distribution",
+                "severity": "WARN",
+                "messages": ["feedback_force_z[0]: zero variance (constant value 0.0000)"],
+            }
+        ],
+    }
+    (root / "meta" / "fls_validation.json").write_text(json.dumps(findings))
+    assert main(["push", "--root", str(root), "--repo-id", "someone/fls", "--dry-run"]) == 0
+    listed = capsys.readouterr().out
+    assert "meta/fls_validation.json" in listed
+    assert "| Data Distribution | WARN | feedback_force_z[0]: zero variance" in listed
+    assert "zero by design" in listed
+
     # An episode the sidecar marks as failed (what --keep-failures keeps) is left out of sigma_ave.
     sidecar = json.loads((root / SIDECAR).read_text())
     sidecar["episodes"][1]["success"] = False
