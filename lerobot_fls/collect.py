@@ -33,7 +33,7 @@ from tqdm import tqdm
 from lerobot_fls.constraints import ConstraintSet, extract_constraints, feedback_force
 from lerobot_fls.dataset_card import build_card
 from lerobot_fls.env import TIP_HIGH_M, TIP_LOW_M, PegTransferEnv
-from lerobot_fls.errors import FLSError
+from lerobot_fls.errors import CollectionError, FLSError
 from lerobot_fls.haptics import DEVICE_MAX_FORCE_N, DEVICE_MAX_STIFFNESS_N_PER_M
 from lerobot_fls.journal import CollectionJournal, journal_path
 from lerobot_fls.layout import ARMS
@@ -75,10 +75,6 @@ EXTRA_FEATURES = {
     },
     "feedback_force_z": {"dtype": "float32", "shape": (2,), "names": list(FEEDBACK_NAMES)},
 }
-
-
-class CollectionError(FLSError, ValueError):
-    """A collection cannot start or resume (bad mode, existing root, dataset of another schema)."""
 
 
 @dataclass

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_fls.errors import FLSError
+from lerobot_fls.errors import ConstraintsError
 from lerobot_fls.layout import ARMS
 from lerobot_fls.phases import (
     TRIGGERS,
@@ -42,10 +42,6 @@ from lerobot_fls.phases import (
 
 FILE_FORMAT = "lerobot_fls.constraints"
 FILE_VERSION = 1
-
-
-class ConstraintsError(FLSError, ValueError):
-    """A constraint set is invalid, or a constraints file cannot be read as one."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -291,16 +287,16 @@ def feedback_force(
     z = np.asarray(z_ref_m, dtype=float)
     bounds = np.asarray(z_bounds_m, dtype=float)
     if z.shape[-1:] != (2,) or bounds.shape[-2:] != (2, 2):
-        raise ValueError(
+        raise ConstraintsError(
             f"z_ref_m must be (..., 2) and z_bounds_m (..., 2, 2), got {z.shape} and {bounds.shape}"
         )
     if not (math.isfinite(k_p_n_per_m) and k_p_n_per_m > 0):
-        raise ValueError(f"k_p_n_per_m must be positive and finite, got {k_p_n_per_m!r}")
+        raise ConstraintsError(f"k_p_n_per_m must be positive and finite, got {k_p_n_per_m!r}")
     z_min, z_max = bounds[..., 0], bounds[..., 1]
     force = k_p_n_per_m * (np.maximum(z_min - z, 0.0) - np.maximum(z - z_max, 0.0))
     if max_force_n is not None:
         if not max_force_n > 0:
-            raise ValueError(f"max_force_n must be positive, got {max_force_n!r}")
+            raise ConstraintsError(f"max_force_n must be positive, got {max_force_n!r}")
         force = np.clip(force, -max_force_n, max_force_n)
     return force
 

@@ -48,7 +48,7 @@ import numpy as np
 from gymnasium import spaces
 
 from lerobot_fls.constraints import ConstraintSet
-from lerobot_fls.errors import ActionError
+from lerobot_fls.errors import ActionError, EnvConfigError
 from lerobot_fls.layout import ARMS, BoardLayout
 from lerobot_fls.physics import JAW_CLOSED_M, JAW_OPEN_M, FLSPhysics
 from lerobot_fls.port_ik import PortIK
@@ -122,9 +122,9 @@ class PegTransferEnv(gym.Env):
         shield_mode: str = "hard",
     ) -> None:
         if obs_type not in OBS_TYPES:
-            raise ValueError(f"unknown obs_type {obs_type!r}; valid values are {OBS_TYPES}")
+            raise EnvConfigError(f"unknown obs_type {obs_type!r}; valid values are {OBS_TYPES}")
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"unknown render_mode {render_mode!r}; the only render mode is 'rgb_array'")
+            raise EnvConfigError(f"unknown render_mode {render_mode!r}; the only render mode is 'rgb_array'")
         for name, size in (
             ("image_width", image_width),
             ("image_height", image_height),
@@ -132,7 +132,7 @@ class PegTransferEnv(gym.Env):
             ("render_height", render_height),
         ):
             if isinstance(size, bool) or not isinstance(size, int) or size < 1:
-                raise ValueError(f"{name} must be a positive number of pixels, got {size!r}")
+                raise EnvConfigError(f"{name} must be a positive number of pixels, got {size!r}")
         self.obs_type = obs_type
         self.render_mode = render_mode
         self.image_size = (image_width, image_height)

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_fls.constraints import ConstraintSet
-from lerobot_fls.errors import FLSError
+from lerobot_fls.errors import EvaluationError
 from lerobot_fls.layout import BoardLayout
 from lerobot_fls.shield import ConstraintShield
 from lerobot_fls.task import HANDED_OVER, LIFTED, PLACED, STAGE_NAMES
@@ -33,10 +33,6 @@ from lerobot_fls.task import HANDED_OVER, LIFTED, PLACED, STAGE_NAMES
 REPORTED_STAGES = (LIFTED, HANDED_OVER, PLACED)
 EXCEPTION_LINE = re.compile(r"^[A-Za-z_][\w.]*(Error|Exception|Interrupt|Exit)\b[^:]*: ")
 """A traceback's exception line (``module.SomeError: message``)."""
-
-
-class EvaluationError(FLSError):
-    """A policy checkpoint is missing or ``lerobot-eval`` failed on it."""
 
 
 def stage_rate(max_stages: list[int], stage: int) -> float:

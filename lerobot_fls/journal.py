@@ -21,15 +21,11 @@ from typing import BinaryIO
 
 import numpy as np
 
-from lerobot_fls.errors import FLSError
+from lerobot_fls.errors import JournalError
 
 JOURNAL_FORMAT = "lerobot_fls.collection_journal"
 JOURNAL_VERSION = 1
 PARTIAL_SUFFIX = ".partial"
-
-
-class JournalError(FLSError):
-    """A journal cannot be used: another process holds it, or it is not a collection journal."""
 
 
 def journal_path(root: str | Path) -> Path:

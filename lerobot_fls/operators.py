@@ -31,6 +31,7 @@ from lerobot.teleoperators.config import TeleoperatorConfig
 from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_fls.env import PegTransferEnv
+from lerobot_fls.errors import OperatorError
 from lerobot_fls.oracle import ScriptedOracle
 from lerobot_fls.recording import U_NAMES
 
@@ -63,7 +64,7 @@ def action_to_u(action: dict[str, float]) -> np.ndarray:
     """The command u (8,) float32 from an operator's action dict; a missing key is named."""
     missing = [name for name in U_NAMES if name not in action]
     if missing:
-        raise KeyError(f"the operator's action lacks {missing}; it must hold {U_NAMES}")
+        raise OperatorError(f"the operator's action lacks {missing}; it must hold {U_NAMES}")
     return np.array([action[name] for name in U_NAMES], dtype=np.float32)
 
 

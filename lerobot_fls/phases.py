@@ -35,7 +35,7 @@ from typing import Protocol
 
 import numpy as np
 
-from lerobot_fls.errors import ActionError
+from lerobot_fls.errors import ActionError, PhaseError
 from lerobot_fls.layout import ARMS
 
 ACTION_DIM = 8
@@ -73,11 +73,11 @@ class TransitionCondition:
 
     def __post_init__(self) -> None:
         if not _is_positive_real(self.v_stop_m_s):
-            raise ValueError(f"v_stop_m_s must be a positive finite speed (m/s), got {self.v_stop_m_s!r}")
+            raise PhaseError(f"v_stop_m_s must be a positive finite speed (m/s), got {self.v_stop_m_s!r}")
         if isinstance(self.n_stop, bool) or not isinstance(self.n_stop, numbers.Integral) or self.n_stop < 1:
-            raise ValueError(f"n_stop must be an integer >= 1, got {self.n_stop!r}")
+            raise PhaseError(f"n_stop must be an integer >= 1, got {self.n_stop!r}")
         if not _is_positive_real(self.dt_s):
-            raise ValueError(f"dt_s must be a positive finite period (s), got {self.dt_s!r}")
+            raise PhaseError(f"dt_s must be a positive finite period (s), got {self.dt_s!r}")
         object.__setattr__(self, "v_stop_m_s", float(self.v_stop_m_s))
         object.__setattr__(self, "n_stop", int(self.n_stop))
         object.__setattr__(self, "dt_s", float(self.dt_s))
@@ -202,27 +202,27 @@ def check_phase_sequence(phases: Sequence[PhaseLike]) -> None:
     starts where the previous one ended; triggers are known; ``"end"`` is the last trigger and only it.
     """
     if len(phases) == 0:
-        raise ValueError("the phase list is empty")
+        raise PhaseError("the phase list is empty")
     for position, phase in enumerate(phases):
         if phase.index != position:
-            raise ValueError(
+            raise PhaseError(
                 f"phase at position {position} has index {phase.index} (phases must be ordered 0, 1, ...)"
             )
         if phase.trigger not in TRIGGERS:
-            raise ValueError(
+            raise PhaseError(
                 f"phase {position} has unknown trigger {phase.trigger!r} (known: {', '.join(TRIGGERS)})"
             )
         if (phase.trigger == END) != (position == len(phases) - 1):
-            raise ValueError(
+            raise PhaseError(
                 f"phase {position} has trigger {phase.trigger!r}: {END!r} must end the last phase and only it"
             )
         if phase.start_frame > phase.end_frame:
-            raise ValueError(
+            raise PhaseError(
                 f"phase {position} starts at frame {phase.start_frame} after it ends ({phase.end_frame})"
             )
         expected_start = 0 if position == 0 else phases[position - 1].end_frame
         if phase.start_frame != expected_start:
-            raise ValueError(
+            raise PhaseError(
                 f"phase {position} starts at frame {phase.start_frame}, expected {expected_start} "
                 "(phases must be contiguous, sharing their boundary frames)"
             )
@@ -250,14 +250,14 @@ class PhaseTracker:
     def __init__(self, condition: TransitionCondition, expected_triggers: Sequence[str]) -> None:
         triggers = tuple(expected_triggers)
         if not triggers:
-            raise ValueError("expected_triggers is empty: a tracker needs at least one phase")
+            raise PhaseError("expected_triggers is empty: a tracker needs at least one phase")
         for position, trigger in enumerate(triggers):
             if trigger not in TRIGGERS:
-                raise ValueError(
+                raise PhaseError(
                     f"expected trigger {position} is unknown: {trigger!r} (known: {', '.join(TRIGGERS)})"
                 )
             if (trigger == END) != (position == len(triggers) - 1):
-                raise ValueError(
+                raise PhaseError(
                     f"expected trigger {position} is {trigger!r}: {END!r} must be the last and only the last"
                 )
         self.condition = condition

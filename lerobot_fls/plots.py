@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from lerobot_fls.errors import PlotError
 from lerobot_fls.layout import ARMS
 from lerobot_fls.phases import (
     Phase,
@@ -58,7 +59,7 @@ def plot_exemplar(
     """
     u = validate_trajectory(u)
     if phase_names is not None and len(phase_names) != len(phases):
-        raise ValueError(f"{len(phase_names)} phase names for {len(phases)} phases")
+        raise PlotError(f"{len(phase_names)} phase names for {len(phases)} phases")
     labels = list(phase_names) if phase_names is not None else [f"P{phase.index + 1}" for phase in phases]
     time_s = np.arange(u.shape[0]) * condition.dt_s
     heights_mm = z_ref(u) * 1e3
@@ -139,7 +140,7 @@ def plot_z_trajectories(
     each panel's title gives sigma_ave (mm^2, always computed aligned at the grasp).
     """
     if not trials_by_mode:
-        raise ValueError("trials_by_mode is empty: nothing to plot")
+        raise PlotError("trials_by_mode is empty: nothing to plot")
     modes = list(trials_by_mode)
     with mpl.rc_context(STYLE):
         figure = Figure(figsize=(3.6 * len(modes) + 0.6, 5.5), layout="constrained")
@@ -148,9 +149,7 @@ def plot_z_trajectories(
         for column, mode in enumerate(modes):
             trajectories = [validate_trajectory(u) for u in trials_by_mode[mode]]
             if len(trajectories) < 2:
-                raise ValueError(
-                    f"mode {mode!r} has {len(trajectories)} trial(s); sigma_ave needs at least 2"
-                )
+                raise PlotError(f"mode {mode!r} has {len(trajectories)} trial(s); sigma_ave needs at least 2")
             heights = [z_ref(u) for u in trajectories]
             grasps = [grasp_frame(u) for u in trajectories]
             spread_mm2 = m2_to_mm2(sigma_ave(heights, grasps))

@@ -27,16 +27,12 @@ from typing import NamedTuple
 import numpy as np
 
 from lerobot_fls.constraints import ConstraintSet
-from lerobot_fls.errors import FLSError
+from lerobot_fls.errors import ShieldError
 from lerobot_fls.haptics import DEVICE_MAX_FORCE_N, HAND_STIFFNESS_N_PER_M
 from lerobot_fls.phases import PhaseTracker
 from lerobot_fls.zstats import Z_INDICES
 
 SHIELD_MODES = ("none", "soft", "hard")
-
-
-class ShieldError(FLSError, ValueError):
-    """The shield cannot be set up (unknown mode; a bad constraints file raises ``ConstraintsError``)."""
 
 
 class ShieldStep(NamedTuple):

@@ -29,6 +29,7 @@ from lerobot.teleoperators.config import TeleoperatorConfig
 from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
+from lerobot_fls.errors import OperatorError
 from lerobot_fls.haptics import DEVICE_MAX_FORCE_N, HAND_STIFFNESS_N_PER_M
 from lerobot_fls.layout import ARMS
 from lerobot_fls.operators import FEEDBACK_NAMES, DemonstrationStatus, private_calibration_dir
@@ -91,11 +92,11 @@ class SimulatedSurgeonConfig(TeleoperatorConfig):
         )
         for name in positive:
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+                raise OperatorError(f"{name} must be positive, got {getattr(self, name)}")
         if not 0 <= self.speed_spread < 1:
-            raise ValueError(f"speed_spread must be in [0, 1), got {self.speed_spread}")
+            raise OperatorError(f"speed_spread must be in [0, 1), got {self.speed_spread}")
         if self.max_grasp_attempts < 1:
-            raise ValueError(f"max_grasp_attempts must be >= 1, got {self.max_grasp_attempts}")
+            raise OperatorError(f"max_grasp_attempts must be >= 1, got {self.max_grasp_attempts}")
 
     @classmethod
     def exemplar(cls, seed: int = 0) -> SimulatedSurgeonConfig:
@@ -176,7 +177,7 @@ class SimulatedSurgeon(Teleoperator):
         """Forces on the devices along z (N), keyed by ``FEEDBACK_NAMES``; saturated at the device limit."""
         force = np.array([feedback[name] for name in FEEDBACK_NAMES], dtype=float)
         if not np.all(np.isfinite(force)):
-            raise ValueError(f"feedback force must be finite, got {force.tolist()}")
+            raise OperatorError(f"feedback force must be finite, got {force.tolist()}")
         self.force_z_n = np.clip(force, -self.config.max_force_n, self.config.max_force_n)
 
     # --- demonstrations ---------------------------------------------------------------------------

@@ -12,15 +12,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-from lerobot_fls.errors import FLSError
+from lerobot_fls.errors import ValidationError
 
 VALIDATOR = "lerobot-doctor"
 VALIDATOR_VERSION = "0.2.0"
 VALIDATION_FILE = "meta/fls_validation.json"
-
-
-class ValidationError(FLSError):
-    """The validator could not be installed or run."""
 
 
 def validator_executable(venv_dir: Path) -> Path:

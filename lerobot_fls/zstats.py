@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from lerobot_fls.errors import StatsError
 from lerobot_fls.phases import jaw_closed, validate_trajectory
 
 MM2_PER_M2 = 1e6
@@ -31,7 +32,7 @@ def grasp_frame(u: np.ndarray) -> int:
     right_closed = jaw_closed(validate_trajectory(u))[:, 1]
     closings = np.flatnonzero(right_closed[1:] & ~right_closed[:-1]) + 1
     if closings.size == 0:
-        raise ValueError("the right jaw never closes in this trajectory: no grasp to align on")
+        raise StatsError("the right jaw never closes in this trajectory: no grasp to align on")
     openings = np.flatnonzero(~right_closed[1:] & right_closed[:-1]) + 1
     held = [int(np.min(openings[openings > t], initial=len(right_closed))) - t for t in closings]
     return int(closings[int(np.argmax(held))])
@@ -45,7 +46,7 @@ def align_at(trials: Sequence[np.ndarray], grasp_frames: Sequence[int]) -> np.nd
     so every trial has data; the grasp is at index ``min(grasp_frames)`` of the result.
     """
     if len(trials) == 0 or len(trials) != len(grasp_frames):
-        raise ValueError(
+        raise StatsError(
             f"need one grasp frame per trial and at least one trial, got {len(trials)} trials "
             f"and {len(grasp_frames)} grasp frames"
         )
@@ -53,9 +54,9 @@ def align_at(trials: Sequence[np.ndarray], grasp_frames: Sequence[int]) -> np.nd
     for k, (trial, frame) in enumerate(zip(trials, grasp_frames, strict=True)):
         trial = np.asarray(trial, dtype=float)
         if trial.ndim != 2 or trial.shape[1] != 2 or not np.all(np.isfinite(trial)):
-            raise ValueError(f"trial {k} must be a finite (T, 2) array of z_ref, got shape {trial.shape}")
+            raise StatsError(f"trial {k} must be a finite (T, 2) array of z_ref, got shape {trial.shape}")
         if not 0 <= frame < trial.shape[0]:
-            raise ValueError(f"trial {k}: grasp frame {frame} outside [0, {trial.shape[0] - 1}]")
+            raise StatsError(f"trial {k}: grasp frame {frame} outside [0, {trial.shape[0] - 1}]")
         arrays.append(trial)
     before = min(grasp_frames)
     after = min(trial.shape[0] - frame for trial, frame in zip(arrays, grasp_frames, strict=True))
@@ -70,7 +71,7 @@ def sigma_ave(trials: Sequence[np.ndarray], grasp_frames: Sequence[int]) -> np.n
     ``trials`` and ``grasp_frames`` as in ``align_at``; needs at least 2 trials.
     """
     if len(trials) < 2:
-        raise ValueError(f"sigma_ave needs at least 2 trials, got {len(trials)}")
+        raise StatsError(f"sigma_ave needs at least 2 trials, got {len(trials)}")
     return align_at(trials, grasp_frames).var(axis=0).mean(axis=0)
 
 

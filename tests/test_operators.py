@@ -8,6 +8,7 @@ from lerobot.teleoperators.utils import make_teleoperator_from_config
 
 from lerobot_fls.collect import SIDECAR, collect
 from lerobot_fls.env import PegTransferEnv
+from lerobot_fls.errors import OperatorError
 from lerobot_fls.operators import (
     FEEDBACK_NAMES,
     DemonstrationOperator,
@@ -51,7 +52,7 @@ def test_the_surgeon_yields_to_a_feedback_force_along_z():
 
 
 def test_an_action_without_every_command_name_is_refused():
-    with pytest.raises(KeyError, match="right_jaw_closed"):
+    with pytest.raises(OperatorError, match="right_jaw_closed"):
         action_to_u({name: 0.0 for name in U_NAMES[:-1]})
 
 

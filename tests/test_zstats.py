@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from lerobot_fls.errors import StatsError
 from lerobot_fls.zstats import align_at, grasp_frame, m2_to_mm2, sigma_ave
 
 
@@ -30,7 +31,7 @@ def test_grasp_frame_is_the_right_jaw_closing_held_longest() -> None:
 
 @pytest.mark.parametrize("states", [[0, 0, 0], [1, 1, 1], [0, 0.49, 0.2]])
 def test_grasp_frame_rejects_trials_without_a_right_grasp(states: list[float]) -> None:
-    with pytest.raises(ValueError, match="right jaw never closes"):
+    with pytest.raises(StatsError, match="right jaw never closes"):
         grasp_frame(with_right_jaw(states))
 
 

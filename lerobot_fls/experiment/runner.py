@@ -24,7 +24,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 import lerobot_fls
-from lerobot_fls.errors import FLSError
+from lerobot_fls.errors import CellFailed
 from lerobot_fls.evaluation import episode_records, evaluate_policy
 from lerobot_fls.experiment.datasets import dataset_hash, ensure_collection, repo_id
 from lerobot_fls.experiment.spec import Cell, ExperimentSpec, SpecError
@@ -37,10 +37,6 @@ RESULT_FORMAT = "lerobot_fls.experiment.cell"
 LOSS_PATTERN = re.compile(r"\bloss:([-+0-9.eE]+)")
 LOAD_SAMPLE_S = 30.0
 TRAIN_MODULE = ("-m", "lerobot.scripts.lerobot_train")
-
-
-class CellFailed(FLSError):
-    """``lerobot-train`` failed on a cell."""
 
 
 def longest_episode_frames(root: Path) -> int:

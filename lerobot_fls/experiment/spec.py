@@ -13,14 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lerobot_fls.collect import MODES
-from lerobot_fls.errors import FLSError
+from lerobot_fls.errors import SpecError
 from lerobot_fls.shield import SHIELD_MODES
 
 DEFAULT_COLLECTION = "default"
-
-
-class SpecError(FLSError, ValueError):
-    """The experiment spec is missing, malformed or inconsistent."""
 
 
 @dataclass(frozen=True)
