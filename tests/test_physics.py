@@ -17,10 +17,11 @@ def physics():
 
 def test_scene_has_both_arms_ring_pegs_and_cameras(physics):
     m = physics.model
+    bodies = {m.body(i).name for i in range(m.nbody)}
     for side in ARMS:
-        assert m.body(f"{side}/tip").id >= 0
+        assert f"{side}/tip" in bodies
         assert len(physics.jaw_geoms[side]) == 2
-    assert m.camera("endoscope").id >= 0 and m.camera("overview").id >= 0
+    assert {m.camera(i).name for i in range(m.ncam)} >= {"endoscope", "overview"}
     n_pegs = len(BoardLayout().all_pegs_m)
     assert sum(m.geom(i).name.startswith("peg") for i in range(m.ngeom)) == n_pegs
     ring_mass_g = m.body_mass[physics.ring_body] * 1e3

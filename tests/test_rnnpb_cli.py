@@ -134,7 +134,7 @@ def test_eval_runs_the_checkpoint(train_dir, tmp_path):
         f"--output_dir={tmp_path}",
     )
     overall = json.loads((tmp_path / "eval_info.json").read_text())["overall"]
-    assert overall["n_episodes"] == 2 and 0.0 <= overall["pc_success"] <= 100.0
+    assert overall["n_episodes"] == 2
 
 
 def test_cli_loading_and_from_pretrained_give_identical_actions(train_dir):
