@@ -156,6 +156,8 @@ def test_two_stages_train_the_autoencoder_then_only_the_rnn(meta, batch):
     for name, p in policy.autoencoder.named_parameters():
         assert p.grad is not None and torch.isfinite(p.grad).all(), name
     assert all(g is None for g in _gradients(policy, policy.rnn)) and policy.parametric_bias.grad is None
+    assert policy.trains_autoencoder, "forward computes the loss only; update() advances the stage"
+    policy.update()
     assert policy.noise_covariance_batches == 0 and not policy.trains_autoencoder
 
     policy.zero_grad(set_to_none=True)
@@ -167,6 +169,8 @@ def test_two_stages_train_the_autoencoder_then_only_the_rnn(meta, batch):
     assert all(g is None for g in _gradients(policy, policy.autoencoder))
     assert any(g.abs().sum() > 0 for g in _gradients(policy, policy.rnn))
     assert policy.parametric_bias.grad.abs().sum() > 0
+    assert policy.noise_covariance_batches == 0 and policy.training_updates == 1
+    policy.update()
     assert policy.noise_covariance_batches == 1 and policy.training_updates == 2
 
 
@@ -343,10 +347,9 @@ def test_training_updates_the_noise_covariance_from_the_batch(meta, dataset_root
     first, second = covariance(batch), covariance(other)
     assert not torch.allclose(first, second)
     optimizer = torch.optim.Adam(policy.parameters(), lr=1e-2)
-    policy(batch)[0].backward()
-    optimizer.step()
+    _train_step(policy, optimizer, batch)
     torch.testing.assert_close(policy.noise_covariance, first)
-    policy(other)
+    _train_step(policy, optimizer, other)
     torch.testing.assert_close(policy.noise_covariance, torch.lerp(first, second, 0.05))
     assert policy.noise_covariance_batches == 2
 

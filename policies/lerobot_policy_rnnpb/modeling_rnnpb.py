@@ -244,6 +244,7 @@ class RNNPBPolicy(PreTrainedPolicy):
         # (dataset frames, N_s) latents of the frozen autoencoder by dataset index, NaN where not
         # computed yet: a frame's latent never changes in the second stage. Not saved.
         self._latent_cache: Tensor | None = None
+        self._pending_noise_covariance: Tensor | None = None  # moved by the last forward, kept by update()
         self._temporal_ensembler = (
             None
             if config.temporal_ensemble_coeff is None
@@ -257,8 +258,15 @@ class RNNPBPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def update(self) -> None:
-        """Moves the weight averages towards the current weights; lerobot-train calls it after every
-        optimizer step. First-stage updates leave them alone; the first second-stage update copies."""
+        """After every optimizer step (lerobot-train calls it): counts the update (which decides the
+        stage), keeps the noise covariance the update's batch moved, and moves the weight averages
+        towards the current weights. First-stage updates leave the averages alone; the first
+        second-stage update copies."""
+        self.training_updates += 1
+        if self._pending_noise_covariance is not None:
+            self.noise_covariance.copy_(self._pending_noise_covariance)
+            self.noise_covariance_batches += 1
+            self._pending_noise_covariance = None
         if self.config.ema_decay == 0 or self.training_updates <= self.config.autoencoder_steps:
             return
         n = int(self.averaged_updates)
@@ -342,8 +350,8 @@ class RNNPBPolicy(PreTrainedPolicy):
 
         First stage (the first ``autoencoder_steps`` training updates): the reconstruction loss of a
         random subset of the valid frames. Second stage, and in eval mode: the prediction loss of the
-        RNN on the frozen autoencoder's latents; in training mode it also updates the noise
-        covariance and adds input noise.
+        RNN on the frozen autoencoder's latents; in training mode with input noise from the noise
+        covariance moved by this batch, which ``update()`` then keeps. Only the loss is computed here.
         """
         key = self.config.camera_key
         images, state, action = batch[key], batch[OBS_STATE], batch[ACTION]
@@ -362,10 +370,7 @@ class RNNPBPolicy(PreTrainedPolicy):
         valid = ~(
             batch[f"{key}{PAD_SUFFIX}"] | batch[f"{OBS_STATE}{PAD_SUFFIX}"] | batch[f"{ACTION}{PAD_SUFFIX}"]
         )
-        first_stage = self.training and self.trains_autoencoder
-        if self.training:
-            self.training_updates += 1
-        if first_stage:
+        if self.training and self.trains_autoencoder:
             return self._reconstruction_loss(images, valid)
 
         # Valid frames first, in order: the LSTM starts at the earliest frame of each prefix.
@@ -380,8 +385,8 @@ class RNNPBPolicy(PreTrainedPolicy):
         z = torch.cat([latent, state], dim=-1)  # (B, T+1, D)
         inputs = z  # the RNN's (s_k, u_k), noised in training
         if self.training:
-            self._update_noise_covariance(z, valid)
-            noise = torch.randn_like(inputs) @ covariance_root(self.noise_covariance).T
+            covariance = self._moved_noise_covariance(z, valid)
+            noise = torch.randn_like(inputs) @ covariance_root(covariance).T
             inputs = inputs + self.config.noise_scale * noise
         pb = self.parametric_bias[episodes]  # (B, N_p)
         if self.training and self.config.pb_dropout > 0:
@@ -448,11 +453,12 @@ class RNNPBPolicy(PreTrainedPolicy):
         return loss, {"reconstruction_loss": loss.item()}
 
     @torch.no_grad()
-    def _update_noise_covariance(self, z: Tensor, valid: Tensor) -> None:
-        """Moves ``noise_covariance`` towards this batch's step-difference covariance of z (B, T+1, D)."""
+    def _moved_noise_covariance(self, z: Tensor, valid: Tensor) -> Tensor:
+        """``noise_covariance`` moved towards this batch's step-difference covariance of z (B, T+1, D),
+        left for ``update()`` to keep (unchanged when the batch has fewer than 2 step pairs)."""
         covariance, n_pairs = step_difference_covariance(z, valid)
         if n_pairs < 2:
-            return
+            return self.noise_covariance
         momentum = 1.0 if self.noise_covariance_batches == 0 else self.config.noise_covariance_momentum
-        self.noise_covariance.lerp_(covariance, momentum)
-        self.noise_covariance_batches += 1
+        self._pending_noise_covariance = self.noise_covariance.lerp(covariance, momentum)
+        return self._pending_noise_covariance
