@@ -3,6 +3,7 @@
 import json
 
 import av
+import pytest
 
 from lerobot_fls.cli import main
 from lerobot_fls.experiment.datasets import dataset_hash
@@ -19,6 +20,7 @@ def test_fls_oracle_prints_success_per_source_peg(tmp_path, capsys):
     assert summary["success_rate"] == 1.0 and summary["max_port_error_m"] < 1e-3
 
 
+@pytest.mark.slow
 def test_fls_demo_runs_the_pipeline(tmp_path):
     assert main(["demo", "--out", str(tmp_path), "--episodes", "1", "--episodes-per-peg", "1"]) == 0
     for name in (

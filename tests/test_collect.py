@@ -129,6 +129,7 @@ def test_stats_and_push_dry_run_read_a_collected_dataset(tmp_path, exemplar, cap
     assert "failed episodes [1] left out" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_fls_commands_say_what_a_lerobot_dataset_edit_left_behind(tmp_path, exemplar, capsys):
     from lerobot_fls.cli import main
 
@@ -350,6 +351,7 @@ def test_malformed_constraints_file_is_a_clear_error_and_writes_nothing(tmp_path
         ConstraintSet.load(bad)
 
 
+@pytest.mark.slow
 def test_sigterm_keeps_every_finished_episode_and_says_how_to_resume(tmp_path, exemplar):
     path, _, _ = exemplar
     root = tmp_path / "interrupted"

@@ -16,6 +16,8 @@ from lerobot_fls.experiment.datasets import dataset_hash
 from lerobot_fls.journal import CollectionJournal, JournalError, journal_path
 from lerobot_fls.recording import VIDEO_BACKEND, DemonstrationWriter
 
+pytestmark = pytest.mark.slow
+
 PROTOCOL = {"mode": "normal", "episodes_per_peg": 1, "seed": 2}
 
 

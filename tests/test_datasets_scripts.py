@@ -4,9 +4,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_fls.recording import VIDEO_BACKEND
+
+pytestmark = pytest.mark.slow
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "datasets_scripts"
 

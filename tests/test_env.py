@@ -159,6 +159,7 @@ def test_doing_nothing_reaches_no_stage(env):
     assert reward == 0.0 and info["stage"] == 0 and not terminated
 
 
+@pytest.mark.slow
 def test_async_vector_env_after_a_reset_in_the_parent_does_not_hang():
     """gymnasium's async vector env forks; a renderer or EGL display inherited by the children would hang
     their first render (run in a subprocess, so that a hang fails the test instead of stalling it)."""

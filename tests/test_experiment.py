@@ -13,6 +13,8 @@ from lerobot_fls.experiment.report import STAGES, pooled, table_markdown
 from lerobot_fls.experiment.runner import train_cell
 from lerobot_fls.experiment.spec import SpecError, load_spec
 
+pytestmark = pytest.mark.slow
+
 TINY_SPEC = """
 outputs = "{outputs}"
 [collections.default]

@@ -20,6 +20,8 @@ from safetensors.torch import load_file
 
 from lerobot_fls.recording import record_oracle_dataset
 
+pytestmark = pytest.mark.slow
+
 REPO_ID = "local/rnnpb_cli"
 BIN = Path(sys.executable).parent
 # Small and short: 8-step prefixes, two autoencoder updates first, 10-step env episodes, synchronous eval envs.
