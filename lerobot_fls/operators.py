@@ -83,16 +83,12 @@ class ScriptedOracleOperatorConfig(TeleoperatorConfig):
             self.calibration_dir = private_calibration_dir()
 
 
-class ScriptedOracleOperator(Teleoperator):
-    """``lerobot_fls.oracle.ScriptedOracle`` behind the operator protocol: it plans from privileged state,
-    feels no feedback (its commands ignore ``send_feedback``) and is done when its plan is."""
+class SimulatedOperator(Teleoperator):
+    """The Teleoperator side of an operator that lives in the simulation: nothing to connect, calibrate
+    or configure; commands keyed by ``U_NAMES``, feedback by ``FEEDBACK_NAMES``."""
 
-    config_class = ScriptedOracleOperatorConfig
-    name = "fls_scripted_oracle"
-
-    def __init__(self, config: ScriptedOracleOperatorConfig) -> None:
+    def __init__(self, config: TeleoperatorConfig) -> None:
         super().__init__(config)
-        self.oracle: ScriptedOracle | None = None
         self._connected = False
 
     @property
@@ -115,13 +111,25 @@ class ScriptedOracleOperator(Teleoperator):
         return True
 
     def calibrate(self) -> None:
-        """Nothing to calibrate."""
+        """Nothing to calibrate: the devices map 1:1 onto the tip targets in the board frame."""
 
     def configure(self) -> None:
         """Nothing to configure."""
 
     def disconnect(self) -> None:
         self._connected = False
+
+
+class ScriptedOracleOperator(SimulatedOperator):
+    """``lerobot_fls.oracle.ScriptedOracle`` behind the operator protocol: it plans from privileged state,
+    feels no feedback (its commands ignore ``send_feedback``) and is done when its plan is."""
+
+    config_class = ScriptedOracleOperatorConfig
+    name = "fls_scripted_oracle"
+
+    def __init__(self, config: ScriptedOracleOperatorConfig) -> None:
+        super().__init__(config)
+        self.oracle: ScriptedOracle | None = None
 
     def start_demonstration(self, env: PegTransferEnv, seed: int) -> None:
         self.oracle = ScriptedOracle(env)

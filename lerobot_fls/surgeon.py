@@ -26,13 +26,17 @@ from typing import NamedTuple
 
 import numpy as np
 from lerobot.teleoperators.config import TeleoperatorConfig
-from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
 from lerobot_fls.errors import OperatorError
 from lerobot_fls.haptics import DEVICE_MAX_FORCE_N, HAND_STIFFNESS_N_PER_M
 from lerobot_fls.layout import ARMS
-from lerobot_fls.operators import FEEDBACK_NAMES, DemonstrationStatus, private_calibration_dir
+from lerobot_fls.operators import (
+    FEEDBACK_NAMES,
+    DemonstrationStatus,
+    SimulatedOperator,
+    private_calibration_dir,
+)
 from lerobot_fls.oracle import OracleParams, carry_tip_m, grasp_tip_m, lug_facing_port, retract_tip_m
 from lerobot_fls.recording import U_NAMES
 
@@ -122,7 +126,7 @@ class Intent(NamedTuple):
     jaws: dict[str, bool]
 
 
-class SimulatedSurgeon(Teleoperator):
+class SimulatedSurgeon(SimulatedOperator):
     """Drives a ``PegTransferEnv`` through two simulated haptic devices (the operator protocol of
     ``lerobot_fls.operators``: ``start_demonstration`` after each ``env.reset``, then ``get_action``,
     ``env.step``, ``send_feedback`` and ``demonstration_status`` every step)."""
@@ -137,38 +141,9 @@ class SimulatedSurgeon(Teleoperator):
         self.rng = np.random.default_rng(config.seed)
         # Like the paper's expert, it aims at the top of the object: 1 mm above the oracle's grasp point.
         self.geometry = replace(OracleParams(), tip_from_lug_up_m=OracleParams().tip_from_lug_up_m + 0.001)
-        self._connected = False
         self.done = True
 
     # --- Teleoperator API -----------------------------------------------------------------------
-    @property
-    def action_features(self) -> dict:
-        return {name: float for name in U_NAMES}
-
-    @property
-    def feedback_features(self) -> dict:
-        return {name: float for name in FEEDBACK_NAMES}
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected
-
-    def connect(self, calibrate: bool = True) -> None:
-        self._connected = True
-
-    @property
-    def is_calibrated(self) -> bool:
-        return True
-
-    def calibrate(self) -> None:
-        """Nothing to calibrate: the devices map 1:1 onto the tip targets in the board frame."""
-
-    def configure(self) -> None:
-        """Nothing to configure."""
-
-    def disconnect(self) -> None:
-        self._connected = False
-
     def get_action(self) -> dict[str, float]:
         """Advance one control step; the command u keyed by ``U_NAMES``: device positions (m), jaw states."""
         return dict(zip(U_NAMES, self._step_devices().tolist(), strict=True))
