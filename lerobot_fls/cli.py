@@ -105,7 +105,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     summary = _summary(results)
     _print_summary(summary)
     fps = PegTransferEnv.metadata["render_fps"]
-    for name in ("overview", "endoscope"):
+    for name in ("video", "endoscope"):
         frames = [f for r in results for f in getattr(r, f"{name}_frames")]
         print(f"wrote {write_mp4(out / f'oracle_{name}.mp4', frames, fps)}")
     (out / "oracle_summary.json").write_text(json.dumps(summary, indent=2))

@@ -53,7 +53,8 @@ from lerobot_fls.layout import ARMS, BoardLayout
 from lerobot_fls.physics import JAW_CLOSED_M, JAW_OPEN_M, FLSPhysics
 from lerobot_fls.port_ik import PortIK
 from lerobot_fls.shield import ConstraintShield, ShieldStep
-from lerobot_fls.task import PLACED, StageTracker, task_string
+from lerobot_fls.task import PLACED, STAGE_NAMES, StageTracker, task_string
+from lerobot_fls.video import labelled_side_by_side
 
 CONTROL_PERIOD_S = 0.1
 IK_ITERATIONS = 10  # QP steps per control period: together they span 0.1 s of joint motion
@@ -96,7 +97,7 @@ class PegTransferEnv(gym.Env):
     """FLS peg transfer: move the ring from a source peg, hand it over, and insert it on the target peg.
 
     ``obs_type``: one of ``OBS_TYPES``. ``image_width`` x ``image_height``: endoscope image (pixels).
-    ``render_width`` x ``render_height``: overview camera returned by ``render()``.
+    ``render_width`` x ``render_height``: each of the two views in a ``render()`` frame (pixels).
     ``layout``: board geometry (the paper's simplified board by default).
     ``source_peg``: index of the peg the ring starts on when ``reset`` options do not name one; None
     draws it from the reset seed.
@@ -171,7 +172,8 @@ class PegTransferEnv(gym.Env):
             for s in ARMS
         }
         self.tracker = StageTracker(self.layout)
-        self._renderers: dict[str, mujoco.Renderer] = {}  # made lazily, in the process that renders
+        # (camera, (width, height)) -> renderer, made lazily, in the process that renders
+        self._renderers: dict[tuple[str, tuple[int, int]], mujoco.Renderer] = {}
         _LIVE_ENVS.add(self)
         low = np.concatenate([TIP_LOW_M, TIP_LOW_M, [0.0, 0.0]]).astype(np.float32)
         high = np.concatenate([TIP_HIGH_M, TIP_HIGH_M, [1.0, 1.0]]).astype(np.float32)
@@ -277,8 +279,15 @@ class PegTransferEnv(gym.Env):
         return self.task_description
 
     def render(self) -> np.ndarray:
-        """(render_height, render_width, 3) uint8 image of the overview camera."""
-        return self.render_camera("overview", self.render_size)
+        """(render_height + 20, 2 * render_width, 3) uint8 video frame: the trainer camera's view into the
+        box beside the endoscope's, under a strip naming the source peg and the stage reached."""
+        stage = self.tracker.stage
+        label = f"source peg {self.source_peg} | stage {stage}/{PLACED}: {STAGE_NAMES[stage]}"
+        return labelled_side_by_side(
+            self.render_camera("trainer", self.render_size),
+            self.render_camera("endoscope", self.render_size),
+            label,
+        )
 
     def close(self) -> None:
         self._write_episode_record()
@@ -344,10 +353,10 @@ class PegTransferEnv(gym.Env):
     def render_camera(self, camera: str, size: tuple[int, int]) -> np.ndarray:
         """(height, width, 3) uint8 image of ``camera`` ("endoscope" or "overview"); ``size`` is (width,
         height) and must fit the offscreen buffer (the larger of image and render sizes)."""
-        renderer = self._renderers.get(camera)
+        renderer = self._renderers.get((camera, size))
         if renderer is None:
             renderer = mujoco.Renderer(self.physics.model, height=size[1], width=size[0])
-            self._renderers[camera] = renderer
+            self._renderers[(camera, size)] = renderer
         renderer.update_scene(self.physics.data, camera=camera)
         return renderer.render()
 

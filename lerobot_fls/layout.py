@@ -127,6 +127,8 @@ class BoardLayout:
     right_arm: ArmMount = field(default_factory=_right_arm)
     endoscope: CameraMount = CameraMount(pos_m=(0.0, -0.11, 0.12), target_m=(0.0, 0.0, 0.0), fovy_deg=55.0)
     overview: CameraMount = CameraMount(pos_m=(0.0, 0.6, 0.75), target_m=(0.0, -0.22, -0.03), fovy_deg=50.0)
+    # Evaluation videos: low through the front of the box trainer, framing the board, ring and jaws.
+    trainer: CameraMount = CameraMount(pos_m=(0.0, -0.17, 0.09), target_m=(0.0, 0.006, 0.006), fovy_deg=38.0)
 
     @classmethod
     def simplified(cls) -> BoardLayout:

@@ -220,7 +220,7 @@ class EpisodeResult:
     max_tip_error_m: float
     max_port_error_m: float
     endoscope_frames: list[np.ndarray]
-    overview_frames: list[np.ndarray]
+    video_frames: list[np.ndarray]  # env.render(): the trainer and endoscope views with the stage
 
 
 def run_oracle_episode(
@@ -234,13 +234,13 @@ def run_oracle_episode(
     """Reset ``env`` with ``seed`` (and ``source_peg``), run the oracle to the end of the episode."""
     obs, info = env.reset(seed=seed, options=None if source_peg is None else {"source_peg": source_peg})
     oracle = ScriptedOracle(env, params)
-    endoscope, overview = [], []
+    endoscope, video = [], []
     tip_error = port_error = 0.0
     steps = 0
     for steps in range(1, max_steps + 1):  # noqa: B007 (the count is read after the loop)
         if record:
             endoscope.append(obs["pixels"]["endoscope"])
-            overview.append(env.render())
+            video.append(env.render())
         obs, _, terminated, truncated, info = env.step(oracle.act())
         tip_error = max(tip_error, float(np.max(info["tip_error_m"])))
         port_error = max(port_error, float(np.max(info["port_error_m"])))
@@ -248,7 +248,7 @@ def run_oracle_episode(
             break
     if record:
         endoscope.append(obs["pixels"]["endoscope"])
-        overview.append(env.render())
+        video.append(env.render())
     return EpisodeResult(
         seed,
         info["source_peg"],
@@ -258,5 +258,5 @@ def run_oracle_episode(
         tip_error,
         port_error,
         endoscope,
-        overview,
+        video,
     )

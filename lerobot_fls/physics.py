@@ -178,6 +178,7 @@ def build_spec(
     _add_ring(spec, layout)
     _add_camera(spec, "endoscope", layout.endoscope)
     _add_camera(spec, "overview", layout.overview)
+    _add_camera(spec, "trainer", layout.trainer)
     for side in ARMS:
         _add_arm(spec, side, layout.arm(side))
     return spec

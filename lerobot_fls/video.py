@@ -1,4 +1,4 @@
-"""MP4 writing with PyAV (H.264), for rollout videos."""
+"""Rollout videos: frames a person can read, and MP4 writing with PyAV (H.264)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,19 @@ from pathlib import Path
 
 import av
 import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+LABEL_HEIGHT_PX = 20
+
+
+def labelled_side_by_side(left: np.ndarray, right: np.ndarray, label: str) -> np.ndarray:
+    """``left`` and ``right`` (H, W, 3) uint8 side by side under a strip with ``label``: (H + 20, 2W, 3)."""
+    height, width = left.shape[:2]
+    frame = Image.new("RGB", (2 * width, height + LABEL_HEIGHT_PX))
+    frame.paste(Image.fromarray(left), (0, LABEL_HEIGHT_PX))
+    frame.paste(Image.fromarray(right), (width, LABEL_HEIGHT_PX))
+    ImageDraw.Draw(frame).text((6, 3), label, fill=(255, 255, 255), font=ImageFont.load_default(size=14))
+    return np.asarray(frame)
 
 
 def write_mp4(path: str | Path, frames: Sequence[np.ndarray], fps: int) -> Path:

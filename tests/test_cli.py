@@ -36,7 +36,7 @@ def test_fls_demo_runs_the_pipeline(tmp_path):
         assert (tmp_path / name).stat().st_size > 0, name
     table = (tmp_path / "sigma_ave.md").read_text()
     assert "| Constrained |" in table and "| Normal |" in table
-    for name, size in (("overview", (320, 240)), ("endoscope", (128, 96))):
+    for name, size in (("video", (640, 260)), ("endoscope", (128, 96))):
         with av.open(str(tmp_path / f"oracle_{name}.mp4")) as container:
             frames = list(container.decode(video=0))
         assert len(frames) > 50

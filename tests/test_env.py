@@ -48,9 +48,21 @@ def test_observation_and_render(env):
     assert obs["agent_pos"].shape == (8,) and obs["agent_pos"].dtype == np.float32
     assert "environment_state" not in obs
     frame = env.render()
-    assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8 and frame.std() > 0
+    assert frame.shape == (260, 640, 3) and frame.dtype == np.uint8 and frame.std() > 0
     assert info["stage"] == 0 and not info["is_success"]
     assert set(info) >= {"is_success", "stage", "source_peg", "tip_error_m", "port_error_m"}
+
+
+def test_the_video_frame_shows_the_ring_large_enough_to_judge_a_transfer(env):
+    env.reset(seed=0, options={"source_peg": 0})
+    frame = env.render().astype(int)
+    trainer, endoscope = frame[20:, :320], frame[20:, 320:]
+
+    def ring_pixels(image):  # the ring's red, unlike the board, pegs, forceps and walls
+        return int(np.sum((image[..., 0] > 120) & (image[..., 1] < 60) & (image[..., 2] < 60)))
+
+    assert ring_pixels(trainer) > 300 and ring_pixels(endoscope) > 300  # 5 px across in the old overview
+    assert frame[:20].max() == 255  # the label strip carries text
 
 
 def test_environment_state_obs_type_gives_the_ring_pose():
