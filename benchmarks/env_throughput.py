@@ -17,7 +17,7 @@ import time
 import mujoco
 import numpy as np
 
-from lerobot_fls import MAX_EPISODE_STEPS
+from lerobot_fls.constants import EPISODE_STEPS
 from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.oracle import ScriptedOracle
 
@@ -36,7 +36,7 @@ def main() -> None:
         obs, _ = env.reset(seed=episode, options={"source_peg": episode % 3})
         oracle = ScriptedOracle(env)
         start = time.perf_counter()
-        for _ in range(MAX_EPISODE_STEPS):
+        for _ in range(EPISODE_STEPS):
             obs, _, terminated, _, _ = env.step(oracle.act())
             steps += 1
             if terminated:

@@ -5,11 +5,12 @@ Importing the package registers the gymnasium env ``lerobot_fls/PegTransfer-v0``
 
 from gymnasium.envs.registration import register, registry
 
+from lerobot_fls.constants import EPISODE_STEPS
+
 ENV_ID = "lerobot_fls/PegTransfer-v0"
-MAX_EPISODE_STEPS = 400  # 40 s at 10 Hz: the simulated surgeon takes 24-35 s, the oracle 13 s
 
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="lerobot_fls.env:PegTransferEnv", max_episode_steps=MAX_EPISODE_STEPS)
+    register(id=ENV_ID, entry_point="lerobot_fls.env:PegTransferEnv", max_episode_steps=EPISODE_STEPS)
 
 
 def __getattr__(name: str):

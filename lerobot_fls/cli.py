@@ -25,11 +25,12 @@ from lerobot_fls.collect import (
     read_sidecar,
     run_exemplar,
 )
+from lerobot_fls.constants import CONTROL_PERIOD_S
 from lerobot_fls.constraints import ConstraintSet
 from lerobot_fls.dataset_card import LICENSE as CARD_LICENSE
 from lerobot_fls.dataset_card import TAGS as CARD_TAGS
 from lerobot_fls.dataset_card import build_card, card_kwargs
-from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
+from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.errors import FLSError
 from lerobot_fls.evaluation import evaluate_policy, stage_table
 from lerobot_fls.journal import journal_path

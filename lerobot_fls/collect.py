@@ -30,6 +30,7 @@ from lerobot.teleoperators.config import TeleoperatorConfig
 from lerobot.teleoperators.utils import make_teleoperator_from_config
 from tqdm import tqdm
 
+from lerobot_fls.constants import COLLECTION_EPISODE_STEPS, FEEDBACK_NAMES, IMAGE_KEY, IMAGE_SIZE, Z_INDICES
 from lerobot_fls.constraints import ConstraintSet, extract_constraints, feedback_force
 from lerobot_fls.dataset_card import build_card
 from lerobot_fls.env import TIP_HIGH_M, TIP_LOW_M, PegTransferEnv
@@ -37,10 +38,10 @@ from lerobot_fls.errors import CollectionError, FLSError
 from lerobot_fls.haptics import DEVICE_MAX_FORCE_N, DEVICE_MAX_STIFFNESS_N_PER_M
 from lerobot_fls.journal import CollectionJournal, journal_path
 from lerobot_fls.layout import ARMS
-from lerobot_fls.operators import FEEDBACK_NAMES, DemonstrationOperator, action_to_u
+from lerobot_fls.operators import DemonstrationOperator, action_to_u
 from lerobot_fls.phases import PhaseTracker, TransitionCondition, segment
 from lerobot_fls.plots import plot_exemplar
-from lerobot_fls.recording import IMAGE_KEY, DemonstrationWriter, dataset_features
+from lerobot_fls.recording import DemonstrationWriter, dataset_features
 from lerobot_fls.surgeon import SimulatedSurgeonConfig
 from lerobot_fls.task import task_string
 
@@ -64,7 +65,6 @@ K_P_N_PER_M = 300.0  # feedback gain: twice the hand's stiffness, so a violation
 # Bounds widened by this on each side: where the ring hangs at the handover depends on how the right
 # forceps took it, so the left's grasp height varies by a few mm from the exemplar's.
 MARGIN_M = 0.002
-MAX_EPISODE_STEPS = 900  # 90 s: a demonstration that takes longer counts as failed
 COLLECTION_MAX_ATTEMPTS = 3  # attempts per demonstration slot (the protocol of the committed datasets)
 EXTRA_FEATURES = {
     "phase": {"dtype": "int64", "shape": (1,), "names": None},
@@ -126,7 +126,7 @@ def _run_episode(
         key: [] for key in (IMAGE_KEY, "observation.state", "action", *EXTRA_FEATURES)
     }
     force = np.zeros(2, dtype=np.float32)  # on the devices while the next command is made (N)
-    for _ in range(MAX_EPISODE_STEPS):
+    for _ in range(COLLECTION_EPISODE_STEPS):
         action = action_to_u(operator.get_action())
         if record:
             bounds = constraints.bounds_for(phase) if constraints else np.full((2, 2), np.nan)
@@ -141,7 +141,7 @@ def _run_episode(
         if tracker is not None:
             phase = tracker.update(u_trace[-1])
         if feedback:
-            z = u_trace[-1][[2, 5]]
+            z = u_trace[-1][list(Z_INDICES)]
             push = feedback_force(
                 z, constraints.bounds_for(phase), constraints.k_p_n_per_m, DEVICE_MAX_FORCE_N
             )
@@ -412,7 +412,7 @@ def collect(
         raise CollectionError(f"max_attempts must be >= 1, got {max_attempts}")
     _check_feasible(constraints)
     root = Path(root)
-    features = dataset_features((128, 96), EXTRA_FEATURES)
+    features = dataset_features(IMAGE_SIZE, EXTRA_FEATURES)
     if operator is None:
         operator = SimulatedSurgeonConfig(seed=seed)
         if depth_bias_std_m is not None:

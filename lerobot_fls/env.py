@@ -47,6 +47,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from lerobot_fls.constants import CONTROL_PERIOD_S, IMAGE_SIZE, JAW_CLOSED_THRESHOLD, JAW_INDICES
 from lerobot_fls.constraints import ConstraintSet
 from lerobot_fls.errors import ActionError, EnvConfigError
 from lerobot_fls.layout import ARMS, BoardLayout
@@ -56,7 +57,6 @@ from lerobot_fls.shield import ConstraintShield, ShieldStep
 from lerobot_fls.task import PLACED, STAGE_NAMES, StageTracker, task_string
 from lerobot_fls.video import labelled_side_by_side
 
-CONTROL_PERIOD_S = 0.1
 IK_ITERATIONS = 10  # QP steps per control period: together they span 0.1 s of joint motion
 JOINT_TARGET_DECIMALS = 6  # joint targets are quantized to 1 urad (about 1 um at the tip)
 SUBSTEPS_PER_TARGET = 5  # physics steps between updates of the ramped joint targets (10 ms)
@@ -112,8 +112,8 @@ class PegTransferEnv(gym.Env):
         self,
         obs_type: str = "pixels_agent_pos",
         render_mode: str | None = "rgb_array",
-        image_width: int = 128,
-        image_height: int = 96,
+        image_width: int = IMAGE_SIZE[0],
+        image_height: int = IMAGE_SIZE[1],
         render_width: int = 320,
         render_height: int = 240,
         layout: BoardLayout | None = None,
@@ -259,7 +259,7 @@ class PegTransferEnv(gym.Env):
             # placo's QP differs run to run in the last digits (memory-alignment dependent); quantizing the
             # joint targets keeps those differences out of the physics, so a seed replays exactly.
             self.q_command[side] = np.round(self.last_ik[side].q, JOINT_TARGET_DECIMALS)
-        self.jaw_closed = u[6:8] >= 0.5
+        self.jaw_closed = u[list(JAW_INDICES)] >= JAW_CLOSED_THRESHOLD
         self._ramp_command(q_start, self.q_command)
         self.episode_steps += 1
         self.max_contact_force_n = max(self.max_contact_force_n, self.step_contact_force_n)

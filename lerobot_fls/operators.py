@@ -30,13 +30,10 @@ import numpy as np
 from lerobot.teleoperators.config import TeleoperatorConfig
 from lerobot.teleoperators.teleoperator import Teleoperator
 
+from lerobot_fls.constants import FEEDBACK_NAMES, U_NAMES
 from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.errors import OperatorError
 from lerobot_fls.oracle import ScriptedOracle
-from lerobot_fls.recording import U_NAMES
-
-FEEDBACK_NAMES = ("left_force_z_n", "right_force_z_n")
-"""Keys of the feedback an operator receives: the force along z on the left, right device (N)."""
 
 
 class DemonstrationStatus(NamedTuple):

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_fls import MAX_EPISODE_STEPS
-from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
+from lerobot_fls.constants import CONTROL_PERIOD_S, EPISODE_STEPS
+from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.layout import ARMS
 from lerobot_fls.physics import FLSPhysics
 
@@ -228,7 +228,7 @@ def run_oracle_episode(
     seed: int,
     source_peg: int | None = None,
     record: bool = False,
-    max_steps: int = MAX_EPISODE_STEPS,
+    max_steps: int = EPISODE_STEPS,
     params: OracleParams | None = None,
 ) -> EpisodeResult:
     """Reset ``env`` with ``seed`` (and ``source_peg``), run the oracle to the end of the episode."""

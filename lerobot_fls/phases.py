@@ -35,11 +35,11 @@ from typing import Protocol
 
 import numpy as np
 
+from lerobot_fls.constants import JAW_CLOSED_THRESHOLD, Z_INDICES
 from lerobot_fls.errors import ActionError, PhaseError
 from lerobot_fls.layout import ARMS
 
 ACTION_DIM = 8
-JAW_CLOSED_THRESHOLD = 0.5  # a jaw command >= this closes the jaw (h = 1)
 
 STILL = "still"
 LEFT_JAW_CLOSED = "left_jaw_closed"
@@ -130,7 +130,7 @@ def tip_positions(u: np.ndarray) -> np.ndarray:
 
 def z_ref(u: np.ndarray) -> np.ndarray:
     """(..., 2) tip target heights z_ref (m), left, right, from u (..., 8)."""
-    return np.asarray(u, dtype=float)[..., [2, 5]]
+    return np.asarray(u, dtype=float)[..., list(Z_INDICES)]
 
 
 def jaw_closed(u: np.ndarray) -> np.ndarray:

@@ -13,6 +13,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from lerobot_fls.constants import IMAGE_SIZE
 from lerobot_fls.layout import ARMS, ArmMount, BoardLayout, CameraMount
 
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
@@ -168,7 +169,7 @@ def _add_arm(spec: mujoco.MjSpec, side: str, mount: ArmMount) -> None:
 
 
 def build_spec(
-    layout: BoardLayout, image_size: tuple[int, int] = (128, 96), render_size: tuple[int, int] = (320, 240)
+    layout: BoardLayout, image_size: tuple[int, int] = IMAGE_SIZE, render_size: tuple[int, int] = (320, 240)
 ) -> mujoco.MjSpec:
     """The scene as an editable spec; ``image_size`` and ``render_size`` are (width, height) in pixels."""
     spec = mujoco.MjSpec.from_file(asset_path("scene.xml"))
@@ -198,7 +199,7 @@ class FLSPhysics:
     def __init__(
         self,
         layout: BoardLayout,
-        image_size: tuple[int, int] = (128, 96),
+        image_size: tuple[int, int] = IMAGE_SIZE,
         render_size: tuple[int, int] = (320, 240),
     ) -> None:
         self.layout = layout

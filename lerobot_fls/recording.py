@@ -16,25 +16,13 @@ import numpy as np
 from lerobot.configs.video import RGBEncoderConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_fls import MAX_EPISODE_STEPS
-from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
+from lerobot_fls.constants import CONTROL_RATE_HZ, EPISODE_STEPS, IMAGE_KEY, IMAGE_SIZE, U_NAMES
+from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.errors import DatasetError
 from lerobot_fls.oracle import ScriptedOracle
 from lerobot_fls.quiet import quiet_fd
 from lerobot_fls.task import task_string
 
-FPS = round(1.0 / CONTROL_PERIOD_S)
-IMAGE_KEY = "observation.images.endoscope"
-U_NAMES = [
-    "left_tip_x_m",
-    "left_tip_y_m",
-    "left_tip_z_m",
-    "right_tip_x_m",
-    "right_tip_y_m",
-    "right_tip_z_m",
-    "left_jaw_closed",
-    "right_jaw_closed",
-]
 ROBOT_TYPE = "fls_dual_panda_forceps"
 VIDEO_CODEC = (
     "h264"  # AV1 (LeRobot's default) is slow to encode on a CPU and unreadable by some OpenCV builds
@@ -43,14 +31,14 @@ VIDEO_BACKEND = "pyav"  # torchcodec needs a system FFmpeg
 
 
 def dataset_features(
-    image_size: tuple[int, int] = (128, 96), extra_features: dict[str, dict] | None = None
+    image_size: tuple[int, int] = IMAGE_SIZE, extra_features: dict[str, dict] | None = None
 ) -> dict[str, dict]:
     """LeRobot feature spec; ``image_size`` is (width, height) in pixels."""
     width, height = image_size
     features = {
         IMAGE_KEY: {"dtype": "video", "shape": (height, width, 3), "names": ["height", "width", "channels"]},
-        "observation.state": {"dtype": "float32", "shape": (len(U_NAMES),), "names": U_NAMES},
-        "action": {"dtype": "float32", "shape": (len(U_NAMES),), "names": U_NAMES},
+        "observation.state": {"dtype": "float32", "shape": (len(U_NAMES),), "names": list(U_NAMES)},
+        "action": {"dtype": "float32", "shape": (len(U_NAMES),), "names": list(U_NAMES)},
     }
     features.update(extra_features or {})
     return features
@@ -70,7 +58,7 @@ class DemonstrationWriter:
         else:
             self.dataset = LeRobotDataset.create(
                 repo_id,
-                FPS,
+                CONTROL_RATE_HZ,
                 features,
                 root=root,
                 robot_type=ROBOT_TYPE,
@@ -129,7 +117,7 @@ def record_oracle_dataset(root: str | Path, repo_id: str, episodes: int, seed: i
             source_peg = i % n_pegs
             obs, _ = env.reset(seed=seed + i, options={"source_peg": source_peg})
             oracle = ScriptedOracle(env)
-            for _ in range(MAX_EPISODE_STEPS):
+            for _ in range(EPISODE_STEPS):
                 action = oracle.act()
                 writer.add_step(obs, action, task_string(source_peg))
                 obs, _, terminated, truncated, info = env.step(action)

@@ -26,11 +26,11 @@ from typing import NamedTuple
 
 import numpy as np
 
+from lerobot_fls.constants import Z_INDICES
 from lerobot_fls.constraints import ConstraintSet
 from lerobot_fls.errors import ShieldError
 from lerobot_fls.haptics import DEVICE_MAX_FORCE_N, HAND_STIFFNESS_N_PER_M
 from lerobot_fls.phases import PhaseTracker
-from lerobot_fls.zstats import Z_INDICES
 
 SHIELD_MODES = ("none", "soft", "hard")
 

@@ -27,18 +27,17 @@ from typing import NamedTuple
 import numpy as np
 from lerobot.teleoperators.config import TeleoperatorConfig
 
-from lerobot_fls.env import CONTROL_PERIOD_S, PegTransferEnv
+from lerobot_fls.constants import CONTROL_PERIOD_S, FEEDBACK_NAMES, U_NAMES
+from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.errors import OperatorError
 from lerobot_fls.haptics import DEVICE_MAX_FORCE_N, HAND_STIFFNESS_N_PER_M
 from lerobot_fls.layout import ARMS
 from lerobot_fls.operators import (
-    FEEDBACK_NAMES,
     DemonstrationStatus,
     SimulatedOperator,
     private_calibration_dir,
 )
 from lerobot_fls.oracle import OracleParams, carry_tip_m, grasp_tip_m, lug_facing_port, retract_tip_m
-from lerobot_fls.recording import U_NAMES
 
 TREMOR_SMOOTHING = 0.5  # weight of the new sample in the tremor's low-pass filter, per 0.1 s step
 MAX_NUDGE_M = 0.003  # largest lateral correction the surgeon makes after one look

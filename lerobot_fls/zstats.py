@@ -15,12 +15,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from lerobot_fls.constants import Z_INDICES
 from lerobot_fls.errors import StatsError
 from lerobot_fls.phases import jaw_closed, validate_trajectory
 
 MM2_PER_M2 = 1e6
-Z_INDICES = (2, 5)
-"""Columns of u (T, 8) holding z_ref of the left and the right tip."""
 
 
 def grasp_frame(u: np.ndarray) -> int:

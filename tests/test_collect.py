@@ -18,9 +18,10 @@ from lerobot_fls.collect import (
     CollectionError,
     collect,
 )
+from lerobot_fls.constants import IMAGE_KEY
 from lerobot_fls.constraints import ConstraintsError, ConstraintSet
 from lerobot_fls.journal import journal_path
-from lerobot_fls.recording import IMAGE_KEY, VIDEO_BACKEND, load_u_trajectories
+from lerobot_fls.recording import VIDEO_BACKEND, load_u_trajectories
 
 
 def test_exemplar_splits_into_the_documented_phases(exemplar):

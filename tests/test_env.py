@@ -11,6 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import lerobot_fls
+from lerobot_fls.constants import EPISODE_STEPS
 from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.errors import ActionError, LayoutError
 
@@ -28,7 +29,7 @@ def _hold(obs) -> np.ndarray:
 
 def test_registered_with_time_limit_and_render_fps():
     env = gym.make(lerobot_fls.ENV_ID)
-    assert env.spec.max_episode_steps == lerobot_fls.MAX_EPISODE_STEPS
+    assert env.spec.max_episode_steps == EPISODE_STEPS == 400
     assert env.metadata["render_fps"] == 10
     env.close()
 

@@ -16,6 +16,8 @@ from lerobot.envs.utils import env_to_policy_features, preprocess_observation
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 from lerobot_env_fls import FLSEnvConfig
 
+from lerobot_fls.video import LABEL_HEIGHT_PX
+
 ENDOSCOPE = f"{OBS_IMAGES}.endoscope"
 
 
@@ -140,7 +142,10 @@ def _check_rollout_through_lerobot(vec: gym.vector.VectorEnv, cfg: FLSEnvConfig,
     frames = vec.call("render")
     assert len(frames) == n_envs
     for frame in frames:
-        assert frame.shape == (cfg.render_height, cfg.render_width, 3) and frame.dtype == np.uint8
+        assert (
+            frame.shape == (cfg.render_height + LABEL_HEIGHT_PX, 2 * cfg.render_width, 3)
+            and frame.dtype == np.uint8
+        )
     return preprocess_observation(raw)
 
 

@@ -7,6 +7,7 @@ import pytest
 from lerobot.teleoperators.utils import make_teleoperator_from_config
 
 from lerobot_fls.collect import SIDECAR, collect
+from lerobot_fls.constants import U_NAMES
 from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.errors import OperatorError
 from lerobot_fls.operators import (
@@ -16,7 +17,6 @@ from lerobot_fls.operators import (
     ScriptedOracleOperatorConfig,
     action_to_u,
 )
-from lerobot_fls.recording import U_NAMES
 from lerobot_fls.surgeon import SimulatedSurgeon, SimulatedSurgeonConfig
 
 
@@ -30,7 +30,7 @@ from lerobot_fls.surgeon import SimulatedSurgeon, SimulatedSurgeonConfig
 def test_lerobot_builds_each_operator_from_its_config(config, device):
     operator = make_teleoperator_from_config(config)
     assert type(operator) is device and isinstance(operator, DemonstrationOperator)
-    assert list(operator.action_features) == U_NAMES and list(operator.feedback_features) == list(
+    assert tuple(operator.action_features) == U_NAMES and list(operator.feedback_features) == list(
         FEEDBACK_NAMES
     )
 

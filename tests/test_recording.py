@@ -3,7 +3,8 @@
 import numpy as np
 import torch
 
-from lerobot_fls.recording import IMAGE_KEY, U_NAMES, record_oracle_dataset
+from lerobot_fls.constants import IMAGE_KEY, U_NAMES
+from lerobot_fls.recording import record_oracle_dataset
 
 
 def _columns(dataset):
@@ -16,7 +17,7 @@ def _columns(dataset):
 def test_oracle_dataset_round_trip_and_determinism(tmp_path):
     first = record_oracle_dataset(tmp_path / "a", "local/fls_oracle_a", episodes=1, seed=4)
     assert first.num_episodes == 1 and first.fps == 10
-    assert first.features["observation.state"]["names"] == U_NAMES
+    assert first.features["observation.state"]["names"] == list(U_NAMES)
     item = first[0]
     assert item[IMAGE_KEY].shape == (3, 96, 128)
     assert item["task"] == "transfer the ring from source peg 0 to the target peg"

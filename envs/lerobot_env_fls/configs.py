@@ -10,16 +10,14 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 # imports `package_name` only in the calling process; AsyncVectorEnv workers (forkserver) start
 # fresh and unpickle this config, which imports this module and so registers the id there too.
 import lerobot_fls  # noqa: F401
-from lerobot_fls.env import CONTROL_PERIOD_S, OBS_TYPES
+from lerobot_fls.constants import CAMERA, CONTROL_RATE_HZ, EPISODE_STEPS, IMAGE_SIZE, U_DIM
+from lerobot_fls.env import OBS_TYPES
 from lerobot_fls.layout import BoardLayout
 from lerobot_fls.shield import SHIELD_MODES
 
-CONTROL_RATE_HZ = round(1.0 / CONTROL_PERIOD_S)
-"""The env's fixed step rate; ``fps`` must match it (lerobot-eval times its videos with ``fps``)."""
-CAMERA = "endoscope"
-ACTION_DIM = 8
+ACTION_DIM = U_DIM
 """Tip target xyz left, right (m, board frame), jaw left, right in [0, 1] (>= 0.5 closes)."""
-AGENT_POS_DIM = 8
+AGENT_POS_DIM = U_DIM
 """Tip targets in force xyz left, right (m, board frame), jaw states in force left, right in {0, 1}."""
 ENVIRONMENT_STATE_DIM = 7
 """Object pose: position xyz (m) and orientation quaternion wxyz."""
@@ -41,7 +39,7 @@ class FLSEnvConfig(EnvConfig):
     """Gym id inside the ``lerobot_fls`` namespace."""
     fps: int = CONTROL_RATE_HZ
     """Control rate (Hz): one env step is 0.1 s of simulated time; fixed by the env."""
-    episode_length: int = 400
+    episode_length: int = EPISODE_STEPS
     """Steps before the episode is truncated (40 s at 10 Hz)."""
     obs_type: str = "pixels_agent_pos"
     """``pixels_agent_pos``, or ``pixels_agent_pos_environment_state`` which adds the object pose (7,)
@@ -59,15 +57,16 @@ class FLSEnvConfig(EnvConfig):
     """With ``shield_constraints``: ``hard`` clamps z into the band, ``soft`` applies the collection's
     feedback law as a virtual fixture, ``none`` only tracks the phase and the safety figures."""
     render_mode: str = "rgb_array"
-    """``render()`` returns the overview camera as (render_height, render_width, 3) uint8."""
-    image_width: int = 128
+    """``render()`` returns the eval video frame: the trainer and endoscope views side by side under a label
+    strip, (render_height + 20, 2 * render_width, 3) uint8."""
+    image_width: int = IMAGE_SIZE[0]
     """Endoscope image width (px)."""
-    image_height: int = 96
+    image_height: int = IMAGE_SIZE[1]
     """Endoscope image height (px)."""
     render_width: int = 320
-    """Overview camera width (px), used for eval videos."""
+    """Width of each view in an eval video frame (px)."""
     render_height: int = 240
-    """Overview camera height (px)."""
+    """Height of each view in an eval video frame (px)."""
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
