@@ -11,73 +11,32 @@ one pointing most nearly at the forceps' port, so that the horizontal jaw axis l
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from lerobot_fls.constants import CONTROL_PERIOD_S, EPISODE_STEPS
 from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.layout import ARMS
-from lerobot_fls.physics import FLSPhysics
-
-Vec3 = np.ndarray
+from lerobot_fls.task_geometry import (
+    TaskGeometry,
+    Vec3,
+    carry_tip_m,
+    grasp_tip_m,
+    lug_facing_port,
+    retract_tip_m,
+)
 
 
 @dataclass(frozen=True)
 class OracleParams:
-    """Motion parameters of the scripted expert (SI units)."""
+    """Motion parameters of the scripted expert (SI units) and the task geometry it plans on."""
 
     speed_m_s: float = 0.04  # tip speed while moving between goals
     slow_speed_m_s: float = 0.015  # tip speed for the last centimetres into a grasp and onto the peg
     reach_tolerance_m: float = 0.0005  # a goal is reached within this distance
-    pregrasp_backoff_m: float = 0.015  # approach along the shaft from this far back
-    # Jaw tips at the lug's lower inner part, so the jaws cover the lug along the slanted shaft while the
-    # tips stay clear of the ring wall and of the board: offsets from the lug centre in the ring frame.
-    tip_from_lug_radial_m: float = -0.0015  # along the lug, outwards
-    tip_from_lug_up_m: float = -0.0015  # along the ring axis
-    carry_height_m: float = 0.045  # ring centre height while carried
-    handover_xy_m: tuple[float, float] = (0.0, 0.0)  # ring centre at the handover
-    above_peg_clearance_m: float = 0.006  # ring bottom above the target peg's top before lowering
-    release_bottom_m: float = 0.010  # ring bottom height when the jaws open over the target peg
     grip_wait_steps: int = 4  # control steps to wait after closing or opening jaws
-
-
-def lug_facing_port(physics: FLSPhysics, side: str) -> int:
-    """Index of the ring lug pointing most nearly at arm ``side``'s port (in the ring's plane): the
-    horizontal jaw axis then lies across its thickness."""
-    centre = physics.ring_pose()[:3]
-    towards_port = (physics.port_m[side] - centre)[:2]
-    towards_port /= np.linalg.norm(towards_port)
-    radial = (physics.ring_lug_centres_m() - centre)[:, :2]
-    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
-    return int(np.argmax(radial @ towards_port))
-
-
-def grasp_tip_m(
-    physics: FLSPhysics, side: str, lug: int, params: OracleParams, backoff_m: float = 0.0
-) -> Vec3:
-    """Tip goal (3,) that puts arm ``side``'s jaws across ring lug ``lug``, backed off along the shaft by
-    ``backoff_m``."""
-    lug_centre = physics.ring_lug_centres_m()[lug]
-    ring_axis = physics.ring_axis()
-    radial = lug_centre - physics.ring_pose()[:3]
-    radial -= np.dot(radial, ring_axis) * ring_axis
-    radial /= np.linalg.norm(radial)
-    tip = lug_centre + params.tip_from_lug_radial_m * radial + params.tip_from_lug_up_m * ring_axis
-    shaft = tip - physics.port_m[side]
-    shaft /= np.linalg.norm(shaft)
-    return tip - backoff_m * shaft
-
-
-def carry_tip_m(physics: FLSPhysics, side: str, ring_goal_m: Vec3) -> Vec3:
-    """Tip goal of arm ``side`` that moves the ring it holds so the ring's centre reaches ``ring_goal_m``."""
-    return physics.shaft(side).tip_m + (np.asarray(ring_goal_m) - physics.ring_pose()[:3])
-
-
-def retract_tip_m(physics: FLSPhysics, side: str, distance_m: float) -> Vec3:
-    """Tip goal ``distance_m`` back along arm ``side``'s shaft, towards its port."""
-    state = physics.shaft(side)
-    return state.tip_m - distance_m * state.axis
+    geometry: TaskGeometry = field(default_factory=TaskGeometry)
 
 
 @dataclass
@@ -116,27 +75,27 @@ class ScriptedOracle:
     def _grasp_tip(self, side: str, backoff_m: float = 0.0) -> Vec3:
         if self.lug[side] is None:
             self.lug[side] = lug_facing_port(self.env.physics, side)
-        return grasp_tip_m(self.env.physics, side, self.lug[side], self.params, backoff_m)
+        return grasp_tip_m(self.env.physics, side, self.lug[side], self.params.geometry, backoff_m)
 
     def _carry_tip(self, side: str, ring_goal_m: Vec3) -> Vec3:
         return carry_tip_m(self.env.physics, side, ring_goal_m)
 
     def _retract_tip(self, side: str) -> Vec3:
-        return retract_tip_m(self.env.physics, side, self.params.pregrasp_backoff_m)
+        return retract_tip_m(self.env.physics, side, self.params.geometry.pregrasp_backoff_m)
 
     def _make_phases(self) -> list[_Phase]:
-        p, layout = self.params, self.env.layout
+        p, g, layout = self.params, self.params.geometry, self.env.layout
         home = {side: np.array(layout.arm(side).home_tip_m) for side in ARMS}
-        handover = np.array([*p.handover_xy_m, p.carry_height_m])
+        handover = np.array([*g.handover_xy_m, g.carry_height_m])
         ring_half_height = 0.5 * layout.ring.height_m
         target = np.asarray(layout.target_peg_m)
-        above_target = np.array([*target, layout.peg.height_m + p.above_peg_clearance_m + ring_half_height])
-        onto_target = np.array([*target, p.release_bottom_m + ring_half_height])
+        above_target = np.array([*target, layout.peg.height_m + g.above_peg_clearance_m + ring_half_height])
+        onto_target = np.array([*target, g.release_bottom_m + ring_half_height])
         retracted: dict[str, Vec3] = {}
 
         def above_source() -> Vec3:
             """Straight up the source peg's axis, so the ring does not jam on the peg."""
-            return np.array([*layout.source_peg(self.env.source_peg), p.carry_height_m])
+            return np.array([*layout.source_peg(self.env.source_peg), g.carry_height_m])
 
         def retract_once(side: str) -> Vec3:
             if side not in retracted:
@@ -146,7 +105,7 @@ class ScriptedOracle:
         return [
             _Phase(
                 "right_approach",
-                lambda: {"right": self._grasp_tip("right", p.pregrasp_backoff_m)},
+                lambda: {"right": self._grasp_tip("right", g.pregrasp_backoff_m)},
                 (False, False),
             ),
             _Phase("right_lower", lambda: {"right": self._grasp_tip("right")}, (False, False), slow=True),
@@ -157,7 +116,7 @@ class ScriptedOracle:
             _Phase("to_handover", lambda: {"right": self._carry_tip("right", handover)}, (False, True)),
             _Phase(
                 "left_approach",
-                lambda: {"left": self._grasp_tip("left", p.pregrasp_backoff_m)},
+                lambda: {"left": self._grasp_tip("left", g.pregrasp_backoff_m)},
                 (False, True),
             ),
             _Phase("left_lower", lambda: {"left": self._grasp_tip("left")}, (False, True), slow=True),

@@ -37,7 +37,7 @@ from lerobot_fls.operators import (
     SimulatedOperator,
     private_calibration_dir,
 )
-from lerobot_fls.oracle import OracleParams, carry_tip_m, grasp_tip_m, lug_facing_port, retract_tip_m
+from lerobot_fls.task_geometry import TaskGeometry, carry_tip_m, grasp_tip_m, lug_facing_port, retract_tip_m
 
 TREMOR_SMOOTHING = 0.5  # weight of the new sample in the tremor's low-pass filter, per 0.1 s step
 MAX_NUDGE_M = 0.003  # largest lateral correction the surgeon makes after one look
@@ -139,7 +139,7 @@ class SimulatedSurgeon(SimulatedOperator):
         self.env: PegTransferEnv | None = None
         self.rng = np.random.default_rng(config.seed)
         # Like the paper's expert, it aims at the top of the object: 1 mm above the oracle's grasp point.
-        self.geometry = replace(OracleParams(), tip_from_lug_up_m=OracleParams().tip_from_lug_up_m + 0.001)
+        self.geometry = replace(TaskGeometry(), tip_from_lug_up_m=TaskGeometry().tip_from_lug_up_m + 0.001)
         self.done = True
 
     # --- Teleoperator API -----------------------------------------------------------------------
