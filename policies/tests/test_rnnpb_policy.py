@@ -1,5 +1,5 @@
 """The RNNPB policy plugin: config, model, training loss, noise, parametric bias, recurrent state,
-checkpoints and processors, on a tiny dataset of scripted-oracle episodes."""
+checkpoints and processors, on the tiny dataset of ``conftest.py`` (no env needed)."""
 
 import copy
 import logging
@@ -23,24 +23,14 @@ from lerobot_policy_rnnpb.processor_rnnpb import check_dataset_stats
 from torch import nn
 from torch.utils.data import default_collate
 
-from lerobot_fls.recording import record_oracle_dataset
-
-REPO_ID = "local/rnnpb_tiny"
-CAMERA = f"{OBS_IMAGES}.endoscope"
+CAMERA = f"{OBS_IMAGES}.endoscope"  # the camera of the conftest dataset
 STEPS = 6  # sequence_length of the small configs: short prefixes keep the tests fast
 
 
 @pytest.fixture(scope="module")
-def dataset_root(tmp_path_factory):
-    root = tmp_path_factory.mktemp("rnnpb_policy") / "data"
-    record_oracle_dataset(root, REPO_ID, episodes=2, seed=0)
-    return root
-
-
-@pytest.fixture(scope="module")
 def meta(dataset_root) -> LeRobotDatasetMetadata:
-    meta = LeRobotDatasetMetadata(REPO_ID, root=dataset_root)
-    assert meta.total_episodes == 2, "the oracle should succeed on both seeds"
+    meta = LeRobotDatasetMetadata("local/rnnpb_tiny", root=dataset_root)
+    assert meta.total_episodes == 2
     return meta
 
 
@@ -58,7 +48,7 @@ def make_batch(
     """Preprocessed batch of prefixes ending at the first, the third, a middle and the last frame of each
     episode (the first two padded before the episode's start); ``first_frames``: only the first."""
     dataset = LeRobotDataset(
-        REPO_ID, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta), video_backend="pyav"
+        meta.repo_id, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta), video_backend="pyav"
     )
     indices = []
     for ep in episodes if episodes is not None else range(meta.total_episodes):
@@ -293,7 +283,10 @@ def test_cached_latents_equal_encoding_every_frame(meta, dataset_root):
     """The second stage caches latents by dataset index; overlapping prefixes must read the right ones."""
     cfg = small_config()
     dataset = LeRobotDataset(
-        REPO_ID, root=dataset_root, delta_timestamps=resolve_delta_timestamps(cfg, meta), video_backend="pyav"
+        meta.repo_id,
+        root=dataset_root,
+        delta_timestamps=resolve_delta_timestamps(cfg, meta),
+        video_backend="pyav",
     )
     preprocessor, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
     start = int(meta.episodes["dataset_from_index"][1])
@@ -397,7 +390,7 @@ def test_pad_masks_survive_an_episode_filter(meta, dataset_root):
     """lerobot #2610: delta timestamps with ``episodes=`` once marked every frame as padding."""
     cfg = small_config()
     dataset = LeRobotDataset(
-        REPO_ID,
+        meta.repo_id,
         root=dataset_root,
         episodes=[1],
         video_backend="pyav",
