@@ -449,6 +449,7 @@ def collect(
     elif journal.exists():
         _check_same_collection(journal.path, journal.header(), header)
     elif root.exists():  # a finished collection: nothing left to do
+        shutil.rmtree(journal.path, ignore_errors=True)  # what a removal killed halfway left
         _check_schema(root, features)
         sidecar = read_sidecar(root)
         _check_same_collection(root, sidecar, header)
@@ -458,6 +459,8 @@ def collect(
                 f"({journal.path}); collect it again into a new root"
             )
         return _report(root, sidecar, 0.0, already_complete=True)
+    elif journal.path.exists():  # killed while the journal was being made: nothing was recorded yet
+        journal.create(header)
     else:
         raise CollectionError(
             f"nothing to resume at {root}: neither a dataset nor a journal ({journal.path})"

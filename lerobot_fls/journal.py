@@ -68,8 +68,9 @@ class CollectionJournal:
         return (self.path / "journal.json").is_file()
 
     def create(self, header: dict) -> None:
-        """Start an empty journal described by ``header`` (JSON-serialisable)."""
-        self.attempts_dir.mkdir(parents=True)
+        """Start an empty journal described by ``header`` (JSON-serialisable); the header's file is the
+        commit point (a folder without it, from a process killed here, is no journal and is reused)."""
+        self.attempts_dir.mkdir(parents=True, exist_ok=True)
         document = {"format": JOURNAL_FORMAT, "version": JOURNAL_VERSION} | header
         write_atomic(self.path / "journal.json", _json_writer(document))
 
@@ -118,4 +119,6 @@ class CollectionJournal:
             yield
 
     def remove(self) -> None:
+        """Delete the journal; its header goes first, so a removal killed halfway leaves no journal."""
+        (self.path / "journal.json").unlink(missing_ok=True)
         shutil.rmtree(self.path)

@@ -153,3 +153,16 @@ def test_disk_full_at_a_write_loses_no_finished_demonstration(
         _collect(constraints, root, resume=True)  # a second writer is refused while one holds the root
     _collect(constraints, root, resume=True)
     assert _fingerprint(root) == expected
+
+
+def test_a_kill_while_the_journal_is_made_or_removed_is_recovered(exemplar, reference, tmp_path):
+    _, constraints, _ = exemplar
+    expected, _ = reference
+    root = tmp_path / "dataset"
+    (journal_path(root) / "attempts").mkdir(parents=True)  # killed after the folder, before its header
+    _collect(constraints, root, resume=True)
+    assert _fingerprint(root) == expected
+    (journal_path(root) / "attempts").mkdir(parents=True)  # killed halfway through the removal at the end
+    report = _collect(constraints, root, resume=True)
+    assert report.already_complete and not journal_path(root).exists()
+    assert _fingerprint(root) == expected
