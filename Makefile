@@ -30,9 +30,11 @@ $(STAMP): $(VENV)/bin/python $(PYPROJECTS)
 	$(VENV)/bin/python -m pip install $(foreach d,$(DISTRIBUTIONS),-e '$(d)')
 	touch $@
 
+# The lint, the format check, the type check (its files and options: [tool.mypy] in pyproject.toml), the tests.
 test: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 	$(RUN_ENV) $(VENV)/bin/python -m pytest -q
 
 demo: setup
@@ -70,6 +72,6 @@ bench: setup
 	OMP_NUM_THREADS=1 $(RUN_ENV) $(VENV)/bin/python benchmarks/policy_latency.py
 
 clean:
-	rm -rf $(VENV) outputs build .pytest_cache .hypothesis
+	rm -rf $(VENV) outputs build .pytest_cache .hypothesis .mypy_cache
 	find . -name '__pycache__' -type d -prune -exec rm -rf {} +
 	find . -name '*.egg-info' -type d -prune -exec rm -rf {} +

@@ -23,6 +23,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from lerobot.datasets import LeRobotDatasetMetadata
@@ -66,7 +67,7 @@ K_P_N_PER_M = 300.0  # feedback gain: twice the hand's stiffness, so a violation
 # forceps took it, so the left's grasp height varies by a few mm from the exemplar's.
 MARGIN_M = 0.002
 COLLECTION_MAX_ATTEMPTS = 3  # attempts per demonstration slot (the protocol of the committed datasets)
-EXTRA_FEATURES = {
+EXTRA_FEATURES: dict[str, dict[str, Any]] = {
     "phase": {"dtype": "int64", "shape": (1,), "names": None},
     "z_bounds": {
         "dtype": "float32",
@@ -141,6 +142,7 @@ def _run_episode(
         if tracker is not None:
             phase = tracker.update(u_trace[-1])
         if feedback:
+            assert constraints is not None, "feedback needs the constraints"  # only Constrained collection
             z = u_trace[-1][list(Z_INDICES)]
             push = feedback_force(
                 z, constraints.bounds_for(phase), constraints.k_p_n_per_m, DEVICE_MAX_FORCE_N

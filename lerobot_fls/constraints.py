@@ -26,6 +26,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -250,14 +251,12 @@ class ConstraintSet:
                 f"version {version} is not supported (this reader knows version {FILE_VERSION})"
             )
         s = _Fields(top.take("transition_condition", dict), "transition_condition")
-        condition_args = {
-            "v_stop_m_s": s.take("v_stop_m_s", float),
-            "n_stop": s.take("n_stop", int),
-            "dt_s": s.take("dt_s", float),
-        }
+        v_stop_m_s = s.take("v_stop_m_s", float)
+        n_stop = s.take("n_stop", int)
+        dt_s = s.take("dt_s", float)
         s.reject_unknown()
         try:
-            condition = TransitionCondition(**condition_args)
+            condition = TransitionCondition(v_stop_m_s=v_stop_m_s, n_stop=n_stop, dt_s=dt_s)
         except ValueError as exc:
             raise ConstraintsError(f"transition_condition: {exc}") from exc
         phases = [
@@ -311,9 +310,12 @@ class _Fields:
     def __init__(self, value: object, where: str) -> None:
         if not isinstance(value, dict):
             raise ConstraintsError(f"{where} must be a JSON object, got {_json_type(value)}")
-        self._value, self._where, self._taken = value, where, set()
+        self._value, self._where = value, where
+        self._taken: set[str] = set()
 
-    def take(self, key: str, kind: type) -> object:
+    def take[T](self, key: str, kind: type[T]) -> T:
+        """The field ``key``, checked to be a ``kind`` (int, float, str, list or dict; an int is taken
+        as a float)."""
         if key not in self._value:
             raise ConstraintsError(f"{self._where}: missing field {key!r}")
         self._taken.add(key)
@@ -337,7 +339,7 @@ class _Fields:
             raise ConstraintsError(
                 f"{self._where}: field {key!r} must be {expected}, got {_json_type(value)} {value!r}"
             )
-        return float(value) if kind is float else value
+        return cast(T, float(value)) if kind is float else value  # T is float in the first branch
 
     def reject_unknown(self) -> None:
         unknown = sorted(set(self._value) - self._taken)
@@ -348,13 +350,11 @@ class _Fields:
 def _phase_from_json(entry: object, position: int) -> PhaseConstraint:
     where = f"phases[{position}]"
     fields = _Fields(entry, where)
-    args = {
-        "index": fields.take("index", int),
-        "name": fields.take("name", str),
-        "trigger": fields.take("trigger", str),
-        "start_frame": fields.take("start_frame", int),
-        "end_frame": fields.take("end_frame", int),
-    }
+    index = fields.take("index", int)
+    name = fields.take("name", str)
+    trigger = fields.take("trigger", str)
+    start_frame = fields.take("start_frame", int)
+    end_frame = fields.take("end_frame", int)
     bounds_fields = _Fields(fields.take("z_bounds_m", dict), f"{where}.z_bounds_m")
     rows = []
     for arm in ARMS:
@@ -366,7 +366,14 @@ def _phase_from_json(entry: object, position: int) -> PhaseConstraint:
     bounds_fields.reject_unknown()
     fields.reject_unknown()
     try:
-        return PhaseConstraint(z_bounds_m=np.array(rows), **args)
+        return PhaseConstraint(
+            index=index,
+            name=name,
+            trigger=trigger,
+            start_frame=start_frame,
+            end_frame=end_frame,
+            z_bounds_m=np.array(rows),
+        )
     except ConstraintsError as exc:
         raise ConstraintsError(f"{where}: {exc}") from exc
 

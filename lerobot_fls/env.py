@@ -52,7 +52,7 @@ from lerobot_fls.constraints import ConstraintSet
 from lerobot_fls.errors import ActionError, EnvConfigError
 from lerobot_fls.layout import ARMS, BoardLayout
 from lerobot_fls.physics import JAW_CLOSED_M, JAW_OPEN_M, FLSPhysics
-from lerobot_fls.port_ik import PortIK
+from lerobot_fls.port_ik import IKResult, PortIK
 from lerobot_fls.shield import ConstraintShield, ShieldStep
 from lerobot_fls.task import PLACED, STAGE_NAMES, StageTracker, task_string
 from lerobot_fls.video import labelled_side_by_side
@@ -177,7 +177,7 @@ class PegTransferEnv(gym.Env):
         _LIVE_ENVS.add(self)
         low = np.concatenate([TIP_LOW_M, TIP_LOW_M, [0.0, 0.0]]).astype(np.float32)
         high = np.concatenate([TIP_HIGH_M, TIP_HIGH_M, [1.0, 1.0]]).astype(np.float32)
-        self.action_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space: spaces.Box = spaces.Box(low, high, dtype=np.float32)
         obs = {
             "pixels": spaces.Dict(
                 {"endoscope": spaces.Box(0, 255, (image_height, image_width, 3), np.uint8)}
@@ -195,7 +195,7 @@ class PegTransferEnv(gym.Env):
         self.jaw_closed = np.zeros(2, dtype=bool)
         self.q_command = dict(self.home_q)
         self.tip_target = {s: np.array(self.layout.arm(s).home_tip_m) for s in ARMS}
-        self.last_ik = {}
+        self.last_ik: dict[str, IKResult] = {}
         self.action_clipped = np.zeros(2, dtype=bool)
         self.episode_seed: int | None = None
         self.episode_steps = 0
@@ -337,7 +337,7 @@ class PegTransferEnv(gym.Env):
         """Write the record of the episode that is ending, if records are on and it was seeded."""
         if self.episode_record_dir is None or self.episode_seed is None:
             return
-        record = {
+        record: dict[str, Any] = {
             "seed": self.episode_seed,
             "source_peg": self.source_peg,
             "stage": self.tracker.stage,

@@ -97,8 +97,8 @@ class CollectionJournal:
     def append(self, record: dict, frames: dict[str, np.ndarray] | None) -> None:
         """Record a finished attempt (``record["attempt"]`` numbers it); ``frames``: the columns of a kept one."""
         stem = self.attempts_dir / f"{record['attempt']:06d}"
-        if frames is not None:
-            write_atomic(stem.with_suffix(".npz"), lambda file: np.savez(file, **frames))
+        if frames is not None:  # allow_pickle: numpy's default, named so that no column is taken for it
+            write_atomic(stem.with_suffix(".npz"), lambda file: np.savez(file, allow_pickle=True, **frames))
         write_atomic(stem.with_suffix(".json"), _json_writer(record))  # the commit point
 
     def frames(self, attempt: int) -> dict[str, np.ndarray]:

@@ -48,6 +48,10 @@ class DemonstrationStatus(NamedTuple):
 class DemonstrationOperator(Protocol):
     """A LeRobot ``Teleoperator`` that also starts and ends demonstrations (the module docstring)."""
 
+    def connect(self, calibrate: bool = True) -> None: ...
+
+    def disconnect(self) -> None: ...
+
     def start_demonstration(self, env: PegTransferEnv, seed: int) -> None: ...
 
     def get_action(self) -> dict[str, float]: ...
@@ -77,7 +81,7 @@ class ScriptedOracleOperatorConfig(TeleoperatorConfig):
 
     def __post_init__(self) -> None:
         if self.calibration_dir is None:
-            self.calibration_dir = private_calibration_dir()
+            self.calibration_dir: Path | None = private_calibration_dir()  # TeleoperatorConfig's field
 
 
 class SimulatedOperator(Teleoperator):
@@ -131,11 +135,16 @@ class ScriptedOracleOperator(SimulatedOperator):
     def start_demonstration(self, env: PegTransferEnv, seed: int) -> None:
         self.oracle = ScriptedOracle(env)
 
+    def _started_oracle(self) -> ScriptedOracle:
+        if self.oracle is None:
+            raise OperatorError("no demonstration in progress: call start_demonstration(env, seed) first")
+        return self.oracle
+
     def get_action(self) -> dict[str, float]:
-        return dict(zip(U_NAMES, self.oracle.act().tolist(), strict=True))
+        return dict(zip(U_NAMES, self._started_oracle().act().tolist(), strict=True))
 
     def send_feedback(self, feedback: dict[str, float]) -> None:
         """Ignored: the oracle's plan does not yield to forces."""
 
     def demonstration_status(self) -> DemonstrationStatus:
-        return DemonstrationStatus(done=self.oracle.phase == "done", failed=False, notes={})
+        return DemonstrationStatus(done=self._started_oracle().phase == "done", failed=False, notes={})

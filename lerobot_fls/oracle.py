@@ -62,7 +62,7 @@ class ScriptedOracle:
         self.index = 0
         self.waited = 0
         self.command = {side: self.env.physics.shaft(side).tip_m.copy() for side in ARMS}
-        self.lug = {"left": None, "right": None}
+        self.lug: dict[str, int | None] = {"left": None, "right": None}  # chosen at the first grasp goal
 
     @property
     def phase(self) -> str:
@@ -73,9 +73,10 @@ class ScriptedOracle:
         return self.env.physics.ring_pose()[:3]
 
     def _grasp_tip(self, side: str, backoff_m: float = 0.0) -> Vec3:
-        if self.lug[side] is None:
-            self.lug[side] = lug_facing_port(self.env.physics, side)
-        return grasp_tip_m(self.env.physics, side, self.lug[side], self.params.geometry, backoff_m)
+        lug = self.lug[side]
+        if lug is None:
+            lug = self.lug[side] = lug_facing_port(self.env.physics, side)
+        return grasp_tip_m(self.env.physics, side, lug, self.params.geometry, backoff_m)
 
     def _carry_tip(self, side: str, ring_goal_m: Vec3) -> Vec3:
         return carry_tip_m(self.env.physics, side, ring_goal_m)

@@ -85,7 +85,10 @@ class TransitionCondition:
 
 def _is_positive_real(value: object) -> bool:
     return (
-        isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+        isinstance(value, numbers.Real)
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and not value <= 0  # numbers.Real declares < and <= only; on finite values the same as > 0
     )
 
 
@@ -299,6 +302,7 @@ class PhaseTracker:
             speeds = np.zeros(2)
             events: list[str] = []
         else:
+            assert self._previous_closed is not None  # set together with _previous_tips
             speeds = np.linalg.norm(tips - self._previous_tips, axis=-1) / self.condition.dt_s
             events = jaw_events(self._previous_closed, closed)
         self._previous_tips, self._previous_closed = tips, closed

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import matplotlib as mpl
 import numpy as np
@@ -29,8 +30,11 @@ from lerobot_fls.phases import (
 )
 from lerobot_fls.zstats import align_at, grasp_frame, m2_to_mm2, sigma_ave
 
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
+
 ARM_COLORS = {"left": "tab:blue", "right": "tab:red"}
-STYLE = {
+STYLE: dict[RcKeyType, Any] = {
     "font.size": 10,
     "axes.titlesize": 10,
     "axes.labelsize": 10,

@@ -18,6 +18,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 import placo
+from numpy.typing import ArrayLike
 
 from lerobot_fls.errors import IKError
 from lerobot_fls.physics import ARM_JOINTS, asset_path
@@ -70,9 +71,9 @@ class PortIK:
 
     def __init__(
         self,
-        base_pos_m: np.ndarray,
+        base_pos_m: ArrayLike,
         base_yaw_rad: float,
-        port_m: np.ndarray,
+        port_m: ArrayLike,
         step_dt_s: float = 0.01,
         max_iterations: int = 60,
         tolerance_m: float = 2e-5,

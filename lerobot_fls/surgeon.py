@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -85,7 +86,7 @@ class SimulatedSurgeonConfig(TeleoperatorConfig):
 
     def __post_init__(self) -> None:
         if self.calibration_dir is None:  # nothing to calibrate: keep LeRobot's base class out of $HOME
-            self.calibration_dir = private_calibration_dir()
+            self.calibration_dir: Path | None = private_calibration_dir()  # TeleoperatorConfig's field
         positive = (
             "speed_m_s",
             "aim_pause_s",
@@ -142,6 +143,13 @@ class SimulatedSurgeon(SimulatedOperator):
         self.geometry = replace(TaskGeometry(), tip_from_lug_up_m=TaskGeometry().tip_from_lug_up_m + 0.001)
         self.done = True
 
+    @property
+    def _demo_env(self) -> PegTransferEnv:
+        """The env of the demonstration in progress: the plan that reads it exists only once
+        ``start_demonstration`` has set it."""
+        assert self.env is not None, "start_demonstration sets the env before the plan runs"
+        return self.env
+
     # --- Teleoperator API -----------------------------------------------------------------------
     def get_action(self) -> dict[str, float]:
         """Advance one control step; the command u keyed by ``U_NAMES``: device positions (m), jaw states."""
@@ -167,7 +175,7 @@ class SimulatedSurgeon(SimulatedOperator):
         self.intent = Intent(
             {side: self.device[side].copy() for side in ARMS}, {side: False for side in ARMS}
         )
-        self.tremor = {side: np.zeros(3) for side in ARMS}
+        self.tremor: dict[str, np.ndarray] = {side: np.zeros(3) for side in ARMS}
         self.force_z_n = np.zeros(2)
         self.guidance_m = np.zeros(2)
         self.overriding = {side: False for side in ARMS}
@@ -214,13 +222,14 @@ class SimulatedSurgeon(SimulatedOperator):
 
     def _grip_height_m(self, side: str) -> float:
         """Height of ``side``'s jaw tips above the ring's bottom face, along the ring's axis (m)."""
-        physics = self.env.physics
-        bottom = physics.ring_pose()[:3] - 0.5 * self.env.layout.ring.height_m * physics.ring_axis()
+        env = self._demo_env
+        physics = env.physics
+        bottom = physics.ring_pose()[:3] - 0.5 * env.layout.ring.height_m * physics.ring_axis()
         return float(np.dot(physics.shaft(side).tip_m - bottom, physics.ring_axis()))
 
     def _holds(self, side: str) -> bool:
         """What the surgeon sees: both jaws of ``side`` around the ring."""
-        return {f"{side}_jaw_a", f"{side}_jaw_b"} <= self.env.physics.ring_contacts()
+        return {f"{side}_jaw_a", f"{side}_jaw_b"} <= self._demo_env.physics.ring_contacts()
 
     # --- motion primitives ------------------------------------------------------------------------
     def _move(self, goals: dict[str, np.ndarray], speed_m_s: float | None = None) -> Iterator[Intent]:
@@ -261,7 +270,7 @@ class SimulatedSurgeon(SimulatedOperator):
             if not self._holds(side):
                 self.failed = True
                 return
-            seen = self.env.physics.ring_pose()[:2] + self._misjudgement()[:2]
+            seen = self._demo_env.physics.ring_pose()[:2] + self._misjudgement()[:2]
             offset = np.asarray(peg_xy_m) - seen
             if np.linalg.norm(offset) < tolerance_m:
                 return
@@ -272,7 +281,8 @@ class SimulatedSurgeon(SimulatedOperator):
     # --- the task ---------------------------------------------------------------------------------
     def _grasp(self, side: str) -> Iterator[Intent]:
         """Approach a lug along the shaft (aim, pause), lower, close; retry while the grasp does not take."""
-        physics, cfg = self.env.physics, self.config
+        env, cfg = self._demo_env, self.config
+        physics = env.physics
         lug = lug_facing_port(physics, side)
         correction = np.zeros(3)  # what the surgeon learnt from looking at its previous attempts
         while True:
@@ -294,7 +304,7 @@ class SimulatedSurgeon(SimulatedOperator):
             else:
                 taken = self._holds(side)
             # The jaws around the lug but only by its top edge: a grasp that would slip. It sees how high.
-            too_high_m = self._grip_height_m(side) - MAX_GRIP_HEIGHT_FRACTION * self.env.layout.ring.height_m
+            too_high_m = self._grip_height_m(side) - MAX_GRIP_HEIGHT_FRACTION * env.layout.ring.height_m
             taken &= too_high_m <= 0.0
             if taken or self.grasp_attempts[side] >= cfg.max_grasp_attempts:
                 self.failed |= not taken
@@ -307,7 +317,8 @@ class SimulatedSurgeon(SimulatedOperator):
             yield from self._move({side: retract_tip_m(physics, side, cfg.approach_backoff_m[1])})
 
     def _transfer(self) -> Iterator[Intent]:
-        env, physics, geometry = self.env, self.env.physics, self.geometry
+        env = self._demo_env
+        physics, geometry = env.physics, self.geometry
         layout = env.layout
         half_height = 0.5 * layout.ring.height_m
         yield from self._grasp("right")

@@ -12,6 +12,7 @@ population variance over the K trials (numpy's default, ddof = 0). The paper rep
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import overload
 
 import numpy as np
 
@@ -74,6 +75,10 @@ def sigma_ave(trials: Sequence[np.ndarray], grasp_frames: Sequence[int]) -> np.n
     return align_at(trials, grasp_frames).var(axis=0).mean(axis=0)
 
 
+@overload
+def m2_to_mm2(value_m2: np.ndarray) -> np.ndarray: ...
+@overload
+def m2_to_mm2(value_m2: float) -> float: ...
 def m2_to_mm2(value_m2: np.ndarray | float) -> np.ndarray | float:
     """Convert an area or variance from m^2 to mm^2."""
     return value_m2 * MM2_PER_M2

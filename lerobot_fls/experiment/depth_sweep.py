@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -45,7 +46,11 @@ def run_sweep(spec: ExperimentSpec) -> Path:
                 constraints_path.parent.mkdir(parents=True, exist_ok=True)
                 run_exemplar(constraints_path, seed=seed)
             constraints = ConstraintSet.load(constraints_path)
-            row = {"depth_bias_std_m": depth, "seed": seed, "episodes_per_peg": sweep.episodes_per_peg}
+            row: dict[str, Any] = {
+                "depth_bias_std_m": depth,
+                "seed": seed,
+                "episodes_per_peg": sweep.episodes_per_peg,
+            }
             for mode in MODES:
                 root = work / f"seed{seed}" / f"depth{depth * 1e3:g}mm" / mode
                 report = collect(

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_fls.errors import FLSError
+from lerobot_fls.errors import FLSError, PlotError
 from lerobot_fls.experiment.datasets import ensure_collection
 from lerobot_fls.experiment.runner import train_cell
 from lerobot_fls.experiment.spec import ExperimentSpec
@@ -146,6 +146,10 @@ def write_latent_figure(spec: ExperimentSpec, cells: dict[str, str]) -> list[Pat
             fontsize=9,
         )
         ax.legend(fontsize=8)
+    if scatter is None:
+        raise PlotError(
+            f"the latent recordings of {sorted(set(cells.values()))} draw no rollout: nothing to plot"
+        )
     fig.colorbar(scatter, ax=axes[0].tolist(), label="time step")
     paths = []
     for suffix in (".png", ".pdf"):

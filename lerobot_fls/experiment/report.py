@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 from collections import defaultdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from lerobot_fls.experiment.runner import RESULT_FORMAT
 from lerobot_fls.experiment.spec import DEFAULT_COLLECTION, ExperimentSpec, SpecError
 from lerobot_fls.success_stats import Rate, rate_difference, wilson_interval
 from lerobot_fls.task import HANDED_OVER, LIFTED, PLACED
+
+if TYPE_CHECKING:
+    from matplotlib.artist import Artist
 
 STAGES = {"take": LIFTED, "pass": HANDED_OVER, "insert": PLACED}
 """The paper's stage names and the env's stage each one means (reached or beyond)."""
@@ -110,9 +114,9 @@ def table_markdown(results: list[dict]) -> str:
         if len(members) > 1:
             episodes = [e for m in members for e in m["episodes"]]
             rates = [format_rate(stage_rate(episodes, s)) for s in STAGES.values()]
-            seeds = ", ".join(str(m["seed"]) for m in sorted(members, key=lambda r: r["seed"]))
+            pooled_seeds = ", ".join(str(m["seed"]) for m in sorted(members, key=lambda r: r["seed"]))
             lines.append(
-                f"| {_label(policy, collection)} | {dataset} | **pooled ({seeds})** | "
+                f"| {_label(policy, collection)} | {dataset} | **pooled ({pooled_seeds})** | "
                 + " | ".join(f"**{r}**" for r in rates)
                 + " |"
             )
@@ -212,7 +216,7 @@ def plot_success(results: list[dict], path: Path) -> Path:
         ax.set_ylim(0, 105)
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel("success rate (%)")
-    handles = {}
+    handles: dict[str, Artist] = {}
     for ax in axes[0]:
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             handles.setdefault(label, handle)

@@ -107,7 +107,7 @@ def _run_training(
 ) -> list[tuple[int, float]]:
     """Run ``lerobot-train``, its output appended to ``log_path``; returns (step, loss) of its log lines."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    losses = []
+    losses: list[tuple[int, float]] = []
     with (
         log_path.open("a") as log,
         tqdm(total=total_steps, initial=start_step, desc=desc, unit="update") as bar,
@@ -115,6 +115,7 @@ def _run_training(
         process = subprocess.Popen(
             command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
         )
+        assert process.stdout is not None  # stdout=PIPE
         for line in process.stdout:
             log.write(line)
             log.flush()

@@ -49,7 +49,7 @@ def _shield_spec(spec: ExperimentSpec) -> ShieldSpec:
 
 
 def result_path(spec: ExperimentSpec, cell_name: str, mode: str) -> Path:
-    return spec.shield.results_dir / f"{cell_name}_{mode}.json"
+    return _shield_spec(spec).results_dir / f"{cell_name}_{mode}.json"
 
 
 def run_shield(spec: ExperimentSpec) -> list[Path]:

@@ -11,6 +11,7 @@ import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from lerobot_fls.collect import MODES
 from lerobot_fls.errors import SpecError
@@ -128,7 +129,8 @@ class ExperimentSpec:
         return [c for c in self.cells if c.name in names]
 
 
-def _build(kind: type, name: str, table: dict, where: str):
+def _build(kind: type[Any], name: str, table: dict, where: str) -> Any:
+    """``kind`` (one of this module's dataclasses) from its TOML ``table``, named ``name`` if it has a name."""
     try:
         return kind(name=name, **table) if "name" in kind.__dataclass_fields__ else kind(**table)
     except TypeError as error:

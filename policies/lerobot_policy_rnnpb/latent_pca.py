@@ -115,7 +115,7 @@ def fit_pca_2d(x: Tensor) -> PCA2D:
 
 
 def record_rollouts(
-    env: gym.vector.VectorEnv,
+    env: gym.vector.SyncVectorEnv | gym.vector.AsyncVectorEnv,
     policy: RNNPBPolicy,
     preprocessor,
     postprocessor,
@@ -132,7 +132,12 @@ def record_rollouts(
     def record(p: RNNPBPolicy) -> None:
         if not steps and group_by is not None:
             groups[:] = [f"{group_by} {value}" for value in env.call(group_by)]
-        h = p.recurrent_state[0]  # (layers, B, lstm_dim)
+        state = p.recurrent_state
+        if state is None:
+            raise RuntimeError(
+                "the rollout called back before the policy's first step: no LSTM state to record"
+            )
+        h = state[0]  # (layers, B, lstm_dim)
         h = h[lstm_layer : lstm_layer + 1] if lstm_layer is not None else h
         steps.append(h.permute(1, 0, 2).reshape(h.shape[1], -1).detach().to("cpu", torch.float32).clone())
 
@@ -186,6 +191,7 @@ def plot_latent_trajectories(
             edgecolors="black",
             zorder=3,
         )
+    assert scatter is not None  # max() above refuses an empty list of trajectories
     fig.colorbar(scatter, ax=ax, label="time step")
     ax.set_xlabel(f"PC1 ({100 * explained_ratio[0]:.0f} % of variance)")
     ax.set_ylabel(f"PC2 ({100 * explained_ratio[1]:.0f} % of variance)")

@@ -362,9 +362,10 @@ class RNNPBPolicy(PreTrainedPolicy):
                 f"got {key} {tuple(images.shape)} and {ACTION} {tuple(action.shape)}"
             )
         episodes = batch[EPISODE_INDEX].reshape(-1)
-        if episodes.min() < 0 or episodes.max() >= self.config.num_train_episodes:
+        num_episodes = len(self.parametric_bias)
+        if episodes.min() < 0 or episodes.max() >= num_episodes:
             raise ValueError(
-                f"episode_index outside 0..{self.config.num_train_episodes - 1}: the dataset "
+                f"episode_index outside 0..{num_episodes - 1}: the dataset "
                 "is not the one the policy was built for"
             )
         valid = ~(
@@ -416,7 +417,7 @@ class RNNPBPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def _frozen_latents(
-        self, images: Tensor, image_rows: tuple[Tensor, Tensor], valid: Tensor, last_index: Tensor | None
+        self, images: Tensor, image_rows: tuple[Tensor, ...], valid: Tensor, last_index: Tensor | None
     ) -> Tensor:
         """(N, N_s) latents of the N valid frames ``images[image_rows]`` from the frozen autoencoder.
 

@@ -68,8 +68,8 @@ def check_dataset_stats(config: RNNPBConfig, dataset_stats: dict[str, dict[str, 
         mode = config.normalization_mapping.get(feature.type.value, NormalizationMode.IDENTITY)
         if mode is NormalizationMode.IDENTITY:
             continue
-        stats = (dataset_stats or {}).get(key)
-        missing = [name for name in STATS_NEEDED[mode] if stats is None or name not in stats]
+        stats = (dataset_stats or {}).get(key) or {}
+        missing = [name for name in STATS_NEEDED[mode] if name not in stats]
         if missing:
             raise ValueError(f"{mode.value} normalization of {key} needs the dataset statistics {missing}")
         expected = feature.shape[:1] if feature.type is FeatureType.VISUAL else feature.shape
