@@ -1,8 +1,10 @@
 """RNNPB against ACT on CPU, same dataset, same run: ``select_action`` latency at batch 1 and training
-samples per second. Target: RNNPB at most 2 ms a step and at least 10x faster than ACT.
+samples per second. Target: RNNPB at most 1 ms a step (median, one thread) and at least 40x faster
+than ACT; the pre- and postprocessor's cost per step is printed beside it.
 
 Latency: closed-loop steps in ``lerobot_fls/PegTransfer-v0`` (endoscope image + state), timing
-``select_action`` alone (the env, the image conversion and the processors are outside the timer).
+``select_action`` alone (the env, the image conversion and the processors are outside its timer; the
+processors are timed apart).
 ACT runs with ``n_action_steps=1``, so that it also runs its network at every step, as RNNPB does;
 with its default chunking (one forward per ``chunk_size`` steps) its mean per-step cost is divided by
 about the chunk size, but a step that plans still costs the full forward. Training: forward, backward
@@ -34,8 +36,8 @@ from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.latency import select_action_latency_ms
 from lerobot_fls.recording import VIDEO_BACKEND, record_oracle_dataset
 
-TARGET_RNNPB_MS = 2.0
-TARGET_SPEEDUP = 10.0
+TARGET_RNNPB_MS = 1.0
+TARGET_SPEEDUP = 40.0
 POLICY_OVERRIDES = {
     "rnnpb": {},
     "act": {"n_action_steps": 1, "pretrained_backbone_weights": None},  # no download, a forward per step
@@ -113,19 +115,24 @@ def main() -> None:
         }
         env.close()
 
-    print(f"{'policy':8s} {'params':>10s} {'select_action median':>21s} {'p90':>8s}   train samples/s")
+    print(
+        f"{'policy':8s} {'params':>10s} {'select_action median':>21s} {'p90':>8s} {'processors':>11s}"
+        "   train samples/s"
+    )
     for name, r in results.items():
         rates = ", ".join(
             f"{stage + ' ' if stage else ''}{rate:.1f}" for stage, rate in r["samples_per_s"].items()
         )
+        select_action, processors = r["latency_ms"]["select_action"], r["latency_ms"]["processors"]
         print(
-            f"{name:8s} {r['params']:10d} {np.median(r['latency_ms']):18.2f} ms "
-            f"{np.percentile(r['latency_ms'], 90):5.2f} ms   {rates}"
+            f"{name:8s} {r['params']:10d} {np.median(select_action):18.2f} ms "
+            f"{np.percentile(select_action, 90):5.2f} ms {np.median(processors):8.2f} ms   {rates}"
         )
-    rnnpb_ms = float(np.median(results["rnnpb"]["latency_ms"]))
-    speedup = float(np.median(results["act"]["latency_ms"])) / rnnpb_ms
+    rnnpb_ms = float(np.median(results["rnnpb"]["latency_ms"]["select_action"]))
+    speedup = float(np.median(results["act"]["latency_ms"]["select_action"])) / rnnpb_ms
     print(
-        f"RNNPB select_action: {rnnpb_ms:.2f} ms (target <= {TARGET_RNNPB_MS:.0f} ms: "
+        f"RNNPB select_action: {rnnpb_ms:.2f} ms on {torch.get_num_threads()} thread(s) "
+        f"(target <= {TARGET_RNNPB_MS:.0f} ms: "
         f"{'met' if rnnpb_ms <= TARGET_RNNPB_MS else 'NOT met'}); "
         f"{speedup:.1f}x faster than ACT (target >= {TARGET_SPEEDUP:.0f}x: "
         f"{'met' if speedup >= TARGET_SPEEDUP else 'NOT met'})"

@@ -24,26 +24,33 @@ def _batch_of_one(obs: dict) -> dict:
 
 def select_action_latency_ms(
     policy, preprocessor, postprocessor, env: PegTransferEnv, steps: int, warmup: int = 10
-) -> np.ndarray:
-    """(steps,) wall time (ms) of each ``select_action`` over a closed-loop rollout at batch 1."""
+) -> dict[str, np.ndarray]:
+    """Wall times (ms) over a closed-loop rollout at batch 1, each (steps,): ``select_action`` alone
+    (``"select_action"``), and the policy's pre- and postprocessor together (``"processors"``)."""
     obs, _ = env.reset(seed=0, options={"source_peg": 0})
     policy.reset()
-    times = []
+    times: dict[str, list[float]] = {"select_action": [], "processors": []}
     for i in range(warmup + steps):
-        batch = preprocessor(preprocess_observation(_batch_of_one(obs)))
+        observation = preprocess_observation(_batch_of_one(obs))
         start = time.perf_counter()
+        batch = preprocessor(observation)
+        preprocessed = time.perf_counter()
         action = policy.select_action(batch)
-        elapsed = time.perf_counter() - start
+        selected = time.perf_counter()
+        command = postprocessor(action)
+        postprocessed = time.perf_counter()
         if i >= warmup:
-            times.append(elapsed * 1e3)
-        command = postprocessor(action).squeeze(0).numpy().astype(np.float32)
+            times["select_action"].append((selected - preprocessed) * 1e3)
+            times["processors"].append((preprocessed - start + postprocessed - selected) * 1e3)
         obs, _, terminated, truncated, _ = env.step(
-            np.clip(command, env.action_space.low, env.action_space.high)
+            np.clip(
+                command.squeeze(0).numpy().astype(np.float32), env.action_space.low, env.action_space.high
+            )
         )
         if terminated or truncated:
             obs, _ = env.reset(seed=i)
             policy.reset()
-    return np.asarray(times)
+    return {name: np.asarray(values) for name, values in times.items()}
 
 
 def checkpoint_select_action_ms(
@@ -61,7 +68,7 @@ def checkpoint_select_action_ms(
     threads = torch.get_num_threads()
     torch.set_num_threads(torch_threads)
     try:
-        times = select_action_latency_ms(policy, preprocessor, postprocessor, env, steps)
+        times = select_action_latency_ms(policy, preprocessor, postprocessor, env, steps)["select_action"]
     finally:
         torch.set_num_threads(threads)
         env.close()
