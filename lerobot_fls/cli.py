@@ -33,7 +33,7 @@ from lerobot_fls.dataset_card import build_card, card_kwargs
 from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.errors import FLSError
 from lerobot_fls.evaluation import evaluate_policy, stage_table
-from lerobot_fls.journal import journal_path
+from lerobot_fls.journal import CollectionJournal, journal_path
 from lerobot_fls.oracle import EpisodeResult, run_oracle_episode
 from lerobot_fls.plots import plot_z_trajectories
 from lerobot_fls.recording import load_u_trajectories, open_dataset
@@ -89,7 +89,20 @@ def _print_summary(summary: dict) -> None:
     )
 
 
+def _check_output_file(path: str | Path | None, option: str) -> None:
+    """Refuse, before any work, an output file ``path`` (given as ``option``) that cannot be written:
+    a directory, or a file in a folder that does not exist."""
+    if path is None:
+        return
+    target = Path(path)
+    if target.is_dir():
+        raise FLSError(f"{option} {path} is a directory: give a file name")
+    if not target.parent.is_dir():
+        raise FLSError(f"{option} {path}: the folder {target.parent} does not exist")
+
+
 def cmd_oracle(args: argparse.Namespace) -> int:
+    _check_output_file(args.json, "--json")
     summary = _summary(_run_oracle(args.episodes, args.seed, record=False))
     _print_summary(summary)
     if args.json:
@@ -220,8 +233,13 @@ def cmd_collect(args: argparse.Namespace) -> int:
             operator=_operator_config(args.operator),
         )
     except OSError as error:  # disk full, read-only folder, ...: what is journaled stays
+        journal = journal_path(args.root)
+        if not CollectionJournal(journal).exists():
+            raise FLSError(
+                f"cannot start a collection at {args.root}: {error}; nothing was written"
+            ) from error
         raise FLSError(
-            f"{error}; every finished demonstration is kept in {journal_path(args.root)}: "
+            f"{error}; every finished demonstration is kept in {journal}: "
             "fix the cause and rerun the same command with --resume"
         ) from error
     if report.already_complete:
@@ -271,6 +289,7 @@ def _demonstrations(root: str | Path) -> list[np.ndarray]:
 
 def cmd_stats(args: argparse.Namespace) -> int:
     """sigma_ave over the successful demonstrations of each dataset."""
+    _check_output_file(args.json, "--json")
     rows = {}
     print(f"{'dataset':40s} {'K':>3s} {'sigma_ave left':>15s} {'sigma_ave right':>16s}   (mm^2)")
     for root in args.root:
@@ -284,6 +303,7 @@ def cmd_stats(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
+    _check_output_file(args.out, "--out")
     trials = {"Constrained": _demonstrations(args.constrained), "Normal": _demonstrations(args.normal)}
     print(f"wrote {plot_z_trajectories(trials, args.out)}")
     return 0

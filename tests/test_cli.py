@@ -1,4 +1,4 @@
-"""The fls command line: oracle summary and the demo's videos."""
+"""The fls command line: oracle summary, the demo's videos, output paths it refuses."""
 
 import json
 
@@ -18,6 +18,22 @@ def test_fls_oracle_prints_success_per_source_peg(tmp_path, capsys):
     assert "overall: success 100.0% over 3 episodes" in out
     summary = json.loads(summary_path.read_text())
     assert summary["success_rate"] == 1.0 and summary["max_port_error_m"] < 1e-3
+
+
+@pytest.mark.parametrize(
+    "command",
+    [["oracle", "--episodes", "1"], ["stats", "--root", "no_dataset_here"]],
+    ids=["oracle", "stats"],
+)
+@pytest.mark.parametrize("target", ["missing_folder", "directory"])
+def test_an_output_file_that_cannot_be_written_is_refused_before_any_work(tmp_path, capsys, command, target):
+    path = tmp_path / "missing" / "out.json" if target == "missing_folder" else tmp_path
+    assert main([*command, "--json", str(path)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "", "nothing ran"
+    (line,) = captured.err.strip().splitlines()
+    assert f"--json {path}" in line
+    assert ("does not exist" if target == "missing_folder" else "is a directory") in line
 
 
 @pytest.mark.slow

@@ -12,6 +12,7 @@ import pytest
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_fls.cli import main
 from lerobot_fls.collect import (
     EXEMPLAR_PHASE_NAMES,
     SIDECAR,
@@ -350,6 +351,18 @@ def test_malformed_constraints_file_is_a_clear_error_and_writes_nothing(tmp_path
     assert not root.exists()
     with pytest.raises(ConstraintsError):
         ConstraintSet.load(bad)
+
+
+def test_a_root_that_cannot_be_made_is_one_line_that_claims_nothing_kept(tmp_path, exemplar, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    root = blocker / "dataset"  # below a file: no folder can be made there, whatever the user's rights
+    args = ["collect", "--mode", "normal", "--constraints", str(exemplar[0]), "--root", str(root)]
+    assert main([*args, "--repo-id", "local/x", "--episodes-per-peg", "1"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert f"cannot start a collection at {root}" in line and "nothing was written" in line
+    assert "--resume" not in line
+    assert blocker.read_text() == ""
 
 
 @pytest.mark.slow
