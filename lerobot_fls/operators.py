@@ -69,19 +69,20 @@ def action_to_u(action: dict[str, float]) -> np.ndarray:
     return np.array([action[name] for name in U_NAMES], dtype=np.float32)
 
 
-def private_calibration_dir() -> Path:
-    """Where operators with nothing to calibrate point LeRobot's calibration folder (not ``$HOME``)."""
-    return Path(tempfile.gettempdir()) / "lerobot_fls" / "calibration"
+@dataclass
+class SimulatedOperatorConfig(TeleoperatorConfig):
+    """Base config of the operators that live in the simulation: nothing to calibrate, so LeRobot's
+    calibration folder points at a private temporary folder instead of ``$HOME``."""
+
+    def __post_init__(self) -> None:
+        if self.calibration_dir is None:
+            self.calibration_dir: Path | None = Path(tempfile.gettempdir()) / "lerobot_fls" / "calibration"
 
 
 @TeleoperatorConfig.register_subclass("fls_scripted_oracle")
 @dataclass
-class ScriptedOracleOperatorConfig(TeleoperatorConfig):
+class ScriptedOracleOperatorConfig(SimulatedOperatorConfig):
     """The scripted oracle as an operator; it has no parameters of its own."""
-
-    def __post_init__(self) -> None:
-        if self.calibration_dir is None:
-            self.calibration_dir: Path | None = private_calibration_dir()  # TeleoperatorConfig's field
 
 
 class SimulatedOperator(Teleoperator):

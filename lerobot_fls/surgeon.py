@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -33,11 +32,7 @@ from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.errors import OperatorError
 from lerobot_fls.haptics import DEVICE_MAX_FORCE_N, HAND_STIFFNESS_N_PER_M
 from lerobot_fls.layout import ARMS
-from lerobot_fls.operators import (
-    DemonstrationStatus,
-    SimulatedOperator,
-    private_calibration_dir,
-)
+from lerobot_fls.operators import DemonstrationStatus, SimulatedOperator, SimulatedOperatorConfig
 from lerobot_fls.task_geometry import TaskGeometry, carry_tip_m, grasp_tip_m, lug_facing_port, retract_tip_m
 
 TREMOR_SMOOTHING = 0.5  # weight of the new sample in the tremor's low-pass filter, per 0.1 s step
@@ -49,7 +44,7 @@ MAX_GRIP_HEIGHT_FRACTION = (
 
 @TeleoperatorConfig.register_subclass("fls_simulated_surgeon")
 @dataclass
-class SimulatedSurgeonConfig(TeleoperatorConfig):
+class SimulatedSurgeonConfig(SimulatedOperatorConfig):
     """Perception, motion and device parameters of the simulated surgeon (SI units)."""
 
     seed: int = 0
@@ -85,8 +80,7 @@ class SimulatedSurgeonConfig(TeleoperatorConfig):
     max_grasp_attempts: int = 3
 
     def __post_init__(self) -> None:
-        if self.calibration_dir is None:  # nothing to calibrate: keep LeRobot's base class out of $HOME
-            self.calibration_dir: Path | None = private_calibration_dir()  # TeleoperatorConfig's field
+        super().__post_init__()
         positive = (
             "speed_m_s",
             "aim_pause_s",
