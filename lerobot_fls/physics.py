@@ -120,6 +120,23 @@ def _add_camera(spec: mujoco.MjSpec, name: str, mount: CameraMount) -> None:
     )
 
 
+def _add_joint_servo(
+    spec: mujoco.MjSpec, joint: str, kind: str, gain: float, bias: list[float], force_limit: float
+) -> None:
+    """Actuator ``<joint>_<kind>`` on ``joint``: force = gain * ctrl + bias[0] + bias[1] q + bias[2] qdot
+    (N or N m), limited to +- ``force_limit``."""
+    spec.add_actuator(
+        name=f"{joint}_{kind}",
+        target=joint,
+        trntype=mujoco.mjtTrn.mjTRN_JOINT,
+        biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+        gainprm=[gain] + [0] * 9,
+        biasprm=bias + [0] * (10 - len(bias)),
+        forcerange=[-force_limit, force_limit],
+        forcelimited=True,
+    )
+
+
 def _add_arm(spec: mujoco.MjSpec, side: str, mount: ArmMount) -> None:
     arm = mujoco.MjSpec.from_file(asset_path("panda_forceps.xml"))
     contype, conaffinity = LEFT_LINK_BITS if side == "left" else RIGHT_LINK_BITS
@@ -131,37 +148,17 @@ def _add_arm(spec: mujoco.MjSpec, side: str, mount: ArmMount) -> None:
     prefix = f"{side}/"
     for joint, kp, kv, torque in zip(ARM_JOINTS, ARM_KP, ARM_KV, ARM_TORQUE_LIMIT_NM, strict=True):
         name = prefix + joint
-        spec.add_actuator(
-            name=f"{name}_pos",
-            target=name,
-            trntype=mujoco.mjtTrn.mjTRN_JOINT,
-            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-            gainprm=[kp] + [0] * 9,
-            biasprm=[0, -kp] + [0] * 8,
-            forcerange=[-torque, torque],
-            forcelimited=True,
-        )
-        spec.add_actuator(
-            name=f"{name}_vel",
-            target=name,
-            trntype=mujoco.mjtTrn.mjTRN_JOINT,
-            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-            gainprm=[kv] + [0] * 9,
-            biasprm=[0, 0, -kv] + [0] * 7,
-            forcerange=[-torque, torque],
-            forcelimited=True,
-        )
+        _add_joint_servo(spec, name, "pos", gain=kp, bias=[0, -kp], force_limit=torque)
+        _add_joint_servo(spec, name, "vel", gain=kv, bias=[0, 0, -kv], force_limit=torque)
     for jaw in JAW_JOINTS:
         name = prefix + jaw
-        spec.add_actuator(
-            name=f"{name}_pos",
-            target=name,
-            trntype=mujoco.mjtTrn.mjTRN_JOINT,
-            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-            gainprm=[JAW_KP_N_M] + [0] * 9,
-            biasprm=[0, -JAW_KP_N_M, -JAW_KV_N_S_M] + [0] * 7,
-            forcerange=[-JAW_FORCE_LIMIT_N, JAW_FORCE_LIMIT_N],
-            forcelimited=True,
+        _add_joint_servo(
+            spec,
+            name,
+            "pos",
+            gain=JAW_KP_N_M,
+            bias=[0, -JAW_KP_N_M, -JAW_KV_N_S_M],
+            force_limit=JAW_FORCE_LIMIT_N,
         )
     spec.worldbody.add_site(
         name=f"{side}_port", pos=list(mount.port_m), size=[0.004, 0, 0], rgba=[0.2, 0.6, 1.0, 0.6], group=2

@@ -93,15 +93,13 @@ def write_latent_figure(spec: ExperimentSpec, cells: dict[str, str]) -> list[Pat
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.colors import Normalize
+    from lerobot_policy_rnnpb.latent_pca import draw_latent_trajectories, label_pca_axes
 
     spec.select(list(cells.values()))  # unknown cells are refused before any work
     summaries = {}
     fig, axes = plt.subplots(
         1, len(cells), figsize=(5.2 * len(cells), 4.6), squeeze=False, layout="constrained"
     )
-    markers = "o^s"
-    scatter = None
     for ax, (title, cell_name) in zip(axes[0], cells.items(), strict=True):
         folder = run_latent_pca(spec, cell_name)
         data = np.load(folder / "latent_pca.npz")
@@ -112,33 +110,14 @@ def write_latent_figure(spec: ExperimentSpec, cells: dict[str, str]) -> list[Pat
             "take_window_steps": TAKE_WINDOW_STEPS,
         }
         drawn = sorted(data["drawn"].tolist(), key=lambda i: summary["groups"][i])
-        norm = Normalize(0, max(int(data["lengths"][i]) for i in drawn) - 1)
-        for marker, i in zip(markers, drawn, strict=False):
-            points = data["projected"][i, : int(data["lengths"][i])]
-            ax.plot(points[:, 0], points[:, 1], color="0.75", linewidth=0.8, zorder=1)
-            scatter = ax.scatter(
-                points[:, 0],
-                points[:, 1],
-                c=np.arange(len(points)),
-                cmap="viridis",
-                norm=norm,
-                s=12,
-                marker=marker,
-                label=summary["groups"][i].replace("_", " "),
-                zorder=2,
-            )
-            ax.scatter(
-                points[:1, 0],
-                points[:1, 1],
-                s=60,
-                marker=marker,
-                facecolors="none",
-                edgecolors="black",
-                zorder=3,
-            )
-        ratio = data["explained_ratio"]
-        ax.set_xlabel(f"PC1 ({100 * ratio[0]:.0f} % of variance)")
-        ax.set_ylabel(f"PC2 ({100 * ratio[1]:.0f} % of variance)")
+        if not drawn:
+            raise PlotError(f"the latent recording of {cell_name} draws no rollout: nothing to plot")
+        trajectories = [
+            (summary["groups"][i].replace("_", " "), data["projected"][i, : int(data["lengths"][i])])
+            for i in drawn
+        ]
+        scatter = draw_latent_trajectories(ax, trajectories)
+        label_pca_axes(ax, data["explained_ratio"])
         successes = sum(summary["successes"])
         ax.set_title(
             f"{title} ({cell_name})\npeg separation in the take {separation:.2f}; "
@@ -146,10 +125,6 @@ def write_latent_figure(spec: ExperimentSpec, cells: dict[str, str]) -> list[Pat
             fontsize=9,
         )
         ax.legend(fontsize=8)
-    if scatter is None:
-        raise PlotError(
-            f"the latent recordings of {sorted(set(cells.values()))} draw no rollout: nothing to plot"
-        )
     fig.colorbar(scatter, ax=axes[0].tolist(), label="time step")
     paths = []
     for suffix in (".png", ".pdf"):

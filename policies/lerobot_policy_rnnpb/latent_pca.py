@@ -17,7 +17,7 @@ import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -33,6 +33,10 @@ from lerobot.utils.utils import init_logging
 from torch import Tensor
 
 from .modeling_rnnpb import RNNPBPolicy
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.collections import PathCollection
 
 logger = logging.getLogger(__name__)
 
@@ -156,20 +160,17 @@ def record_rollouts(
     return Rollouts(torch.stack(steps, dim=1), lengths, groups, data["success"].any(dim=1))
 
 
-def plot_latent_trajectories(
-    trajectories: list[tuple[str, np.ndarray]], explained_ratio: np.ndarray, path: Path
-) -> None:
-    """Draws each (label, (T, 2) points) as a line through points coloured by time step, its start circled in
-    black; saves the figure to ``path``."""
+def draw_latent_trajectories(ax: "Axes", trajectories: list[tuple[str, np.ndarray]]) -> "PathCollection":
+    """Draws on ``ax`` each (label, (T, 2) points) as a grey line through points coloured by time step (one
+    scale for all), its start circled in black; returns the last scatter, for a colorbar."""
     from matplotlib.colors import Normalize
-    from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6.4, 5.2), layout="constrained")
-    ax = fig.add_subplot()
+    if not trajectories:
+        raise ValueError("no trajectory to draw")
     norm = Normalize(0, max(len(points) for _, points in trajectories) - 1)
     markers = "o^sDvP*X<>"
-    scatter = None
     for i, (label, points) in enumerate(trajectories):
+        marker = markers[i % len(markers)]
         ax.plot(points[:, 0], points[:, 1], color="0.75", linewidth=0.8, zorder=1)
         scatter = ax.scatter(
             points[:, 0],
@@ -178,23 +179,32 @@ def plot_latent_trajectories(
             cmap="viridis",
             norm=norm,
             s=14,
-            marker=markers[i % len(markers)],
+            marker=marker,
             label=label,
             zorder=2,
         )
         ax.scatter(
-            points[:1, 0],
-            points[:1, 1],
-            s=60,
-            marker=markers[i % len(markers)],
-            facecolors="none",
-            edgecolors="black",
-            zorder=3,
+            points[:1, 0], points[:1, 1], s=60, marker=marker, facecolors="none", edgecolors="black", zorder=3
         )
-    assert scatter is not None  # max() above refuses an empty list of trajectories
-    fig.colorbar(scatter, ax=ax, label="time step")
+    return scatter
+
+
+def label_pca_axes(ax: "Axes", explained_ratio: np.ndarray) -> None:
+    """PC1 / PC2 axis labels with the share of the variance each explains."""
     ax.set_xlabel(f"PC1 ({100 * explained_ratio[0]:.0f} % of variance)")
     ax.set_ylabel(f"PC2 ({100 * explained_ratio[1]:.0f} % of variance)")
+
+
+def plot_latent_trajectories(
+    trajectories: list[tuple[str, np.ndarray]], explained_ratio: np.ndarray, path: Path
+) -> None:
+    """``draw_latent_trajectories`` on a figure of its own with a time colorbar; saves it to ``path``."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 5.2), layout="constrained")
+    ax = fig.add_subplot()
+    fig.colorbar(draw_latent_trajectories(ax, trajectories), ax=ax, label="time step")
+    label_pca_axes(ax, explained_ratio)
     ax.set_title("LSTM hidden state during rollouts")
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=150)
