@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import subprocess
 import sys
 import tempfile
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -20,10 +22,12 @@ from lerobot_fls.collect import (
     MODES,
     SIDECAR,
     CollectionError,
+    CollectionInterrupted,
     collect,
     collection_started,
     read_sidecar,
     run_exemplar,
+    signals_as_interrupt,
 )
 from lerobot_fls.constants import CONTROL_PERIOD_S
 from lerobot_fls.constraints import ConstraintSet
@@ -137,28 +141,36 @@ def cmd_demo(args: argparse.Namespace) -> int:
         for made in (fresh, fresh.with_suffix(".png")):
             made.replace(out / made.name)
 
-    print(f"== 3. constrained and normal collection (3 source pegs x {args.episodes_per_peg} trials each)")
     roots = {mode: out / "datasets" / mode for mode in MODES}
-    for (
-        mode,
-        root,
-    ) in roots.items():  # a finished dataset of an earlier run is kept; an interrupted one resumed
-        status = cmd_collect(
-            argparse.Namespace(
-                mode=mode,
-                constraints=constraints_path,
-                root=root,
-                repo_id=f"local/fls_peg_transfer_{mode}",
-                episodes_per_peg=args.episodes_per_peg,
-                seed=args.seed,
-                keep_failures=False,
-                resume=collection_started(root),
-                max_attempts=COLLECTION_MAX_ATTEMPTS,
-                operator=DEFAULT_OPERATOR,
-            )
-        )
-        if status:
-            return status
+    logs = out / "logs"
+    logs.mkdir(exist_ok=True)
+    print(
+        f"== 3. constrained and normal collection side by side, one process each "
+        f"(3 source pegs x {args.episodes_per_peg} trials; progress in {logs})"
+    )
+    status = _collect_side_by_side(
+        {
+            mode: [
+                "--mode",
+                mode,
+                "--constraints",
+                str(constraints_path),
+                "--root",
+                str(root),
+                "--repo-id",
+                f"local/fls_peg_transfer_{mode}",
+                "--episodes-per-peg",
+                str(args.episodes_per_peg),
+                "--seed",
+                str(args.seed),
+                *(["--resume"] if collection_started(root) else []),  # an interrupted run goes on
+            ]
+            for mode, root in roots.items()  # a finished dataset of an earlier run is kept
+        },
+        logs,
+    )
+    if status:
+        return status
 
     print("== 4. sigma_ave table and z_ref figure")
     stats_path = out / "sigma_ave.json"
@@ -175,6 +187,44 @@ def cmd_demo(args: argparse.Namespace) -> int:
         )
     print(f"== done: results under {out}")
     return 0
+
+
+def _collect_side_by_side(arguments: dict[str, list[str]], logs: Path) -> int:
+    """Run ``fls collect`` with each mode's arguments, all at once in processes of their own (each
+    collection is seeded on its own, so the datasets are those of runs one after the other). Prints each
+    one's summary; its progress goes to ``logs/collect_<mode>.log``. Returns the first non-zero exit status.
+    A signal that stops this process stops them too, each keeping what it has journaled."""
+    runs = {}
+    for mode, argv in arguments.items():
+        with (logs / f"collect_{mode}.log").open("w") as log:
+            runs[mode] = subprocess.Popen(  # -P: the installed package, never a same-named folder of the cwd
+                [sys.executable, "-P", "-m", "lerobot_fls.cli", "collect", *argv],
+                stdout=subprocess.PIPE,
+                stderr=log,
+                text=True,
+            )
+    try:
+        with signals_as_interrupt():
+            outputs = {mode: process.communicate()[0] for mode, process in runs.items()}
+    except KeyboardInterrupt as interrupt:
+        for process in runs.values():
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        for process in runs.values():
+            process.wait()
+        raise CollectionInterrupted(
+            f"interrupted: each collection keeps what it has journaled (logs in {logs}); rerun the same "
+            "command to continue",
+            getattr(interrupt, "signum", signal.SIGINT),
+        ) from interrupt
+    status = 0
+    for mode, process in runs.items():
+        print(outputs[mode], end="")
+        if process.returncode:
+            error = (logs / f"collect_{mode}.log").read_text().strip().splitlines()[-1:]
+            print(f"{mode} collection failed (exit {process.returncode}): {''.join(error)}", file=sys.stderr)
+            status = status or process.returncode
+    return status
 
 
 def _write_sigma_table(path: Path, sigma_by_mode: dict[str, dict[str, float]]) -> None:
@@ -407,6 +457,22 @@ def cmd_experiment_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _experiment_command(
+    subparsers: argparse._SubParsersAction,
+    name: str,
+    help_text: str,
+    func: Callable[[argparse.Namespace], int],
+    outputs_help: str | None = None,
+) -> argparse.ArgumentParser:
+    """``fls experiment <name>`` with its ``--spec`` (and ``--outputs`` where ``outputs_help`` says what it holds)."""
+    command = subparsers.add_parser(name, help=help_text)
+    command.add_argument("--spec", default=PAPER_SPEC, help="experiment spec (TOML)")
+    if outputs_help is not None:
+        command.add_argument("--outputs", help=outputs_help)
+    command.set_defaults(func=func)
+    return command
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="fls", description="FLS peg transfer in simulation")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -510,51 +576,43 @@ def main(argv: list[str] | None = None) -> int:
     evaluate.set_defaults(func=cmd_evaluate)
     experiment = sub.add_parser("experiment", help="the paper's experiment: train and evaluate cells, report")
     experiment_sub = experiment.add_subparsers(dest="experiment_command", required=True)
-    experiment_run = experiment_sub.add_parser(
+    checkpoints = "folder holding the cells' checkpoints (default: the spec's)"
+    _experiment_command(
+        experiment_sub,
         "run",
-        help="train (lerobot-train) and evaluate (lerobot-eval) every "
-        "cell without a result file; resumes interrupted training",
-    )
-    experiment_run.add_argument("--spec", default=PAPER_SPEC, help="experiment spec (TOML)")
-    experiment_run.add_argument("--cell", action="append", help="run only this cell (repeatable)")
-    experiment_run.add_argument("--outputs", help="folder for datasets and checkpoints (default: the spec's)")
-    experiment_run.set_defaults(func=cmd_experiment_run)
-    experiment_sweep = experiment_sub.add_parser(
+        "train (lerobot-train) and evaluate (lerobot-eval) every cell without a result file; resumes "
+        "interrupted training",
+        cmd_experiment_run,
+        outputs_help="folder for datasets and checkpoints (default: the spec's)",
+    ).add_argument("--cell", action="append", help="run only this cell (repeatable)")
+    _experiment_command(
+        experiment_sub,
         "sweep",
-        help="sigma_ave Constrained vs Normal over the surgeon's "
-        "depth error ([depth_sweep] of the spec); no training",
+        "sigma_ave Constrained vs Normal over the surgeon's depth error ([depth_sweep] of the spec); no training",
+        cmd_experiment_sweep,
+        outputs_help="folder for the collected datasets (default: the spec's)",
     )
-    experiment_sweep.add_argument("--spec", default=PAPER_SPEC, help="experiment spec (TOML)")
-    experiment_sweep.add_argument("--outputs", help="folder for the collected datasets (default: the spec's)")
-    experiment_sweep.set_defaults(func=cmd_experiment_sweep)
-    experiment_latent = experiment_sub.add_parser(
+    experiment_latent = _experiment_command(
+        experiment_sub,
         "latent",
-        help="the paper's latent-space figure: PCA of the LSTM "
-        "states of two trained RNNPB cells during rollouts",
-    )
-    experiment_latent.add_argument("--spec", default=PAPER_SPEC, help="experiment spec (TOML)")
-    experiment_latent.add_argument(
-        "--outputs", help="folder holding the cells' checkpoints (default: the spec's)"
+        "the paper's latent-space figure: PCA of the LSTM states of two trained RNNPB cells during rollouts",
+        cmd_experiment_latent,
+        outputs_help=checkpoints,
     )
     experiment_latent.add_argument(
         "--constrained", default="rnnpb_constrained_s0", help="cell of the left panel"
     )
     experiment_latent.add_argument("--normal", default="rnnpb_normal_s0", help="cell of the right panel")
-    experiment_latent.set_defaults(func=cmd_experiment_latent)
-    experiment_shield = experiment_sub.add_parser(
+    _experiment_command(
+        experiment_sub,
         "shield",
-        help="evaluate the [shield] cells behind the constraint shield in each mode; safety table and figure",
+        "evaluate the [shield] cells behind the constraint shield in each mode; safety table and figure",
+        cmd_experiment_shield,
+        outputs_help=checkpoints,
     )
-    experiment_shield.add_argument("--spec", default=PAPER_SPEC, help="experiment spec (TOML)")
-    experiment_shield.add_argument(
-        "--outputs", help="folder holding the cells' checkpoints (default: the spec's)"
+    _experiment_command(
+        experiment_sub, "report", "table and figures from the result files alone", cmd_experiment_report
     )
-    experiment_shield.set_defaults(func=cmd_experiment_shield)
-    experiment_report = experiment_sub.add_parser(
-        "report", help="table and figures from the result files alone"
-    )
-    experiment_report.add_argument("--spec", default=PAPER_SPEC, help="experiment spec (TOML)")
-    experiment_report.set_defaults(func=cmd_experiment_report)
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) <= 0:
         parser.error("--episodes must be positive")

@@ -220,7 +220,7 @@ class CollectionInterrupted(KeyboardInterrupt):
 
 
 @contextmanager
-def _signals_as_interrupt() -> Iterator[None]:
+def signals_as_interrupt() -> Iterator[None]:
     """Turn SIGTERM (``kill``) like SIGINT into KeyboardInterrupt carrying the signal number."""
 
     def interrupt(signum, frame):
@@ -467,7 +467,7 @@ def collect(
         raise CollectionError(
             f"nothing to resume at {root}: neither a dataset nor a journal ({journal.path})"
         )
-    with journal.lock(), _signals_as_interrupt():
+    with journal.lock(), signals_as_interrupt():
         return _collect_from_journal(
             journal, root, repo_id, header, constraints, operator, features, progress
         )

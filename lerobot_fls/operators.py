@@ -76,7 +76,7 @@ class SimulatedOperatorConfig(TeleoperatorConfig):
 
     def __post_init__(self) -> None:
         if self.calibration_dir is None:
-            self.calibration_dir: Path | None = Path(tempfile.gettempdir()) / "lerobot_fls" / "calibration"
+            self.calibration_dir: Path | None = Path(tempfile.gettempdir()) / "lerobot_fls_calibration"
 
 
 @TeleoperatorConfig.register_subclass("fls_scripted_oracle")

@@ -1,12 +1,19 @@
 """The fls command line: oracle summary, the demo's videos, output paths it refuses."""
 
 import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import av
 import pytest
 
 from lerobot_fls.cli import main
+from lerobot_fls.collect import MODES, SIDECAR
 from lerobot_fls.experiment.datasets import dataset_hash
+from lerobot_fls.journal import journal_path
 
 
 def test_fls_oracle_prints_success_per_source_peg(tmp_path, capsys):
@@ -73,3 +80,46 @@ def test_fls_demo_runs_the_pipeline(tmp_path):
     (tmp_path / "constraints.json").write_text(edited)
     assert main(["demo", "--out", str(tmp_path), "--episodes", "1", "--episodes-per-peg", "1"]) == 2
     assert (tmp_path / "constraints.json").read_text() == edited
+
+
+def _processes_naming(text: str) -> list[int]:
+    """PIDs of the live processes whose command line contains ``text``."""
+    pids = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            if text in cmdline.read_bytes().decode(errors="replace"):
+                pids.append(int(cmdline.parent.name))
+        except OSError:  # ended meanwhile
+            pass
+    return pids
+
+
+@pytest.mark.slow
+def test_sigterm_during_the_side_by_side_collections_stops_both_and_a_rerun_finishes(tmp_path):
+    out = tmp_path / "demo"
+    args = ["demo", "--out", str(out), "--episodes", "1", "--episodes-per-peg", "1"]
+    process = subprocess.Popen(
+        [sys.executable, "-m", "lerobot_fls.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        attempts = [journal_path(out / "datasets" / mode) / "attempts" for mode in MODES]
+        for _ in range(1500):  # until both collections have journaled an attempt
+            if all(len(list(folder.glob("*.json"))) >= 1 for folder in attempts):
+                break
+            if process.poll() is not None:
+                pytest.fail("the demo ended before it could be interrupted")
+            time.sleep(0.2)
+        process.send_signal(signal.SIGTERM)
+        _, stderr = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    assert process.returncode == 128 + signal.SIGTERM
+    assert "rerun the same command" in stderr and "Traceback" not in stderr
+    assert _processes_naming(str(out)) == [], "no collection goes on after the demo stopped"
+    assert main(args) == 0
+    for mode in MODES:
+        sidecar = json.loads((out / "datasets" / mode / SIDECAR).read_text())
+        assert len(sidecar["episodes"]) == 3
