@@ -69,6 +69,7 @@ paper: setup
 bench: setup
 	$(RUN_ENV) $(VENV)/bin/python benchmarks/env_throughput.py
 	$(RUN_ENV) $(VENV)/bin/python benchmarks/collection_time.py
+	$(RUN_ENV) $(VENV)/bin/python benchmarks/demo_time.py
 	OMP_NUM_THREADS=1 $(RUN_ENV) $(VENV)/bin/python benchmarks/policy_latency.py
 
 clean:

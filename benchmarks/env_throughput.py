@@ -1,5 +1,7 @@
 """Throughput of lerobot_fls/PegTransfer-v0 on one core: env steps/s with the endoscope image on,
-mj_step time, port-IK time per call, render time per frame. Target: >= 300 env steps/s.
+mj_step time, port-IK time per call, render time per frame; then gymnasium's async vector env of one env
+per core replaying the same actions. Targets: >= 300 env steps/s on one core, and the vector env >= 1.8x
+that on 2 cores.
 
 Runs the scripted oracle (the realistic load: contacts, grasps, IK motion) for a few episodes. The
 reference, measured in the same run, is what one step's parts cost alone (the physics substeps, two IK
@@ -14,30 +16,38 @@ import argparse
 import os
 import time
 
+import gymnasium as gym
 import mujoco
 import numpy as np
 
+from lerobot_fls import ENV_ID
 from lerobot_fls.constants import EPISODE_STEPS
 from lerobot_fls.env import PegTransferEnv
 from lerobot_fls.oracle import ScriptedOracle
 
 TARGET_STEPS_PER_S = 300.0
+TARGET_VECTOR_SPEEDUP = 1.8
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=6)
     args = parser.parse_args()
-    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core
+    cores = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(cores)})  # one core
     env = PegTransferEnv()
 
     steps, elapsed = 0, 0.0
+    actions: list[list[np.ndarray]] = []  # each episode's oracle actions, replayed by the vector env
     for episode in range(args.episodes):
         obs, _ = env.reset(seed=episode, options={"source_peg": episode % 3})
         oracle = ScriptedOracle(env)
+        actions.append([])
         start = time.perf_counter()
         for _ in range(EPISODE_STEPS):
-            obs, _, terminated, _, _ = env.step(oracle.act())
+            action = oracle.act()
+            obs, _, terminated, _, _ = env.step(action)
+            actions[-1].append(action)
             steps += 1
             if terminated:
                 break
@@ -66,6 +76,9 @@ def main() -> None:
     render_ms = (time.perf_counter() - start) / frames * 1e3
     env.close()
 
+    os.sched_setaffinity(0, cores)  # the vector env's workers inherit this process's cores
+    vector_rate = vector_steps_per_s(actions, len(cores))
+
     print(
         f"env steps/s (endoscope {env.image_size[0]}x{env.image_size[1]} on, oracle): {env_rate:.1f}"
         f"  (target {TARGET_STEPS_PER_S:.0f}: {'met' if env_rate >= TARGET_STEPS_PER_S else 'NOT met'})"
@@ -80,6 +93,29 @@ def main() -> None:
     )
     print(f"port IK per call (one arm, 10 Hz-sized move): {ik_ms:.3f} ms")
     print(f"endoscope render per frame: {render_ms:.2f} ms")
+    speedup = vector_rate / env_rate
+    print(
+        f"async vector env, {len(cores)} envs on {len(cores)} cores: {vector_rate:.1f} steps/s, x{speedup:.2f} "
+        f"one core (target x{TARGET_VECTOR_SPEEDUP}: {'met' if speedup >= TARGET_VECTOR_SPEEDUP else 'NOT met'})"
+    )
+
+
+def vector_steps_per_s(actions: list[list[np.ndarray]], num_envs: int) -> float:
+    """Env steps per second of ``gymnasium.make_vec(..., vectorization_mode="async")`` with ``num_envs``
+    envs, each replaying the same episodes' actions from the same seeds (the single env's load)."""
+    envs = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="async")
+    steps, elapsed = 0, 0.0
+    try:
+        for episode, episode_actions in enumerate(actions):
+            envs.reset(seed=[episode] * num_envs, options={"source_peg": episode % 3})
+            start = time.perf_counter()
+            for action in episode_actions:
+                envs.step(np.repeat(action[None], num_envs, axis=0))
+                steps += num_envs
+            elapsed += time.perf_counter() - start
+    finally:
+        envs.close()
+    return steps / elapsed
 
 
 if __name__ == "__main__":
