@@ -66,7 +66,9 @@ K_P_N_PER_M = 300.0  # feedback gain: twice the hand's stiffness, so a violation
 # Bounds widened by this on each side: where the ring hangs at the handover depends on how the right
 # forceps took it, so the left's grasp height varies by a few mm from the exemplar's.
 MARGIN_M = 0.002
-COLLECTION_MAX_ATTEMPTS = 3  # attempts per demonstration slot (the protocol of the committed datasets)
+# Attempts per demonstration slot before it is left short. Every slot of the paper grid's datasets took
+# at most 3, so they are the same with any limit from 3 on; the committed depth sweep pins 3.
+COLLECTION_MAX_ATTEMPTS = 10
 EXTRA_FEATURES: dict[str, dict[str, Any]] = {
     "phase": {"dtype": "int64", "shape": (1,), "names": None},
     "z_bounds": {

@@ -14,6 +14,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_fls.cli import main
 from lerobot_fls.collect import (
+    COLLECTION_MAX_ATTEMPTS,
     EXEMPLAR_PHASE_NAMES,
     SIDECAR,
     CollectionError,
@@ -196,6 +197,15 @@ def test_a_source_peg_left_short_exits_1_naming_it_and_keeps_what_was_collected(
     )
     assert "source peg(s) {'0': 1}" in capsys.readouterr().err
     assert LeRobotDataset("local/short", root=root, video_backend=VIDEO_BACKEND).num_episodes == 2
+
+
+def test_the_default_attempt_limit_fills_the_slot_one_attempt_leaves_short(tmp_path, exemplar):
+    assert COLLECTION_MAX_ATTEMPTS > 3, "a documented limit above the 3 attempts of the first protocol"
+    report = collect("normal", exemplar[1], tmp_path / "full", "local/full", episodes_per_peg=1, seed=3)
+    assert report.kept == 3 and report.failures_per_peg["0"] >= 1
+    assert not any(report.missing_per_peg.values())
+    protocol = json.loads((tmp_path / "full" / SIDECAR).read_text())["protocol"]
+    assert protocol["max_attempts"] == COLLECTION_MAX_ATTEMPTS
 
 
 @pytest.mark.parametrize("broken", ["missing", "empty", "no_data"])

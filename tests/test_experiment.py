@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from lerobot_fls.cli import main
+from lerobot_fls.collect import COLLECTION_MAX_ATTEMPTS
 from lerobot_fls.experiment.report import STAGES, pooled, table_markdown
 from lerobot_fls.experiment.runner import train_cell
 from lerobot_fls.experiment.spec import SpecError, load_spec
@@ -185,7 +186,7 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tiny, tmp_path):
     assert state["step"] == 4
 
 
-def test_depth_sweep_collects_each_depth_and_seed_once_and_reports(tmp_path):
+def test_depth_sweep_collects_each_depth_and_seed_once_and_reports(tmp_path, capsys):
     spec_path = write_spec(tmp_path)
     spec_path.write_text(
         spec_path.read_text() + "[depth_sweep]\ndepth_bias_std_m = [0.0]\nseeds = [0]\nepisodes_per_peg = 1\n"
@@ -201,6 +202,11 @@ def test_depth_sweep_collects_each_depth_and_seed_once_and_reports(tmp_path):
     shutil.rmtree(tmp_path / "outputs")  # a finished sweep collects nothing again
     assert main(["experiment", "sweep", "--spec", str(spec_path)]) == 0
     assert not (tmp_path / "outputs").exists()
+    assert json.loads((tmp_path / "depth_sweep.json").read_text()) == sweep
+    assert sweep["sweep"]["max_attempts"] == COLLECTION_MAX_ATTEMPTS
+    spec_path.write_text(spec_path.read_text() + "max_attempts = 2\n")  # rows of another protocol
+    assert main(["experiment", "sweep", "--spec", str(spec_path)]) == 2
+    assert "max_attempts=2: remove it" in capsys.readouterr().err
     assert json.loads((tmp_path / "depth_sweep.json").read_text()) == sweep
 
 

@@ -65,6 +65,7 @@ def ensure_collection(spec: ExperimentSpec, collection: Collection) -> dict[str,
                 episodes_per_peg=collection.episodes_per_peg,
                 seed=collection.seed,
                 depth_bias_std_m=collection.depth_bias_std_m,
+                max_attempts=collection.max_attempts,
                 resume=collection_started(root),
             )
             done.write_text(dataset_hash(root) + "\n")

@@ -34,7 +34,23 @@ def run_sweep(spec: ExperimentSpec) -> Path:
     if sweep is None:
         raise SpecError(f"{spec.path} has no [depth_sweep] table")
     path = spec.results_dir / "depth_sweep.json"
-    rows = json.loads(path.read_text())["rows"] if path.is_file() else []
+    settings = {
+        "depth_bias_std_m": list(sweep.depth_bias_std_m),
+        "seeds": list(sweep.seeds),
+        "episodes_per_peg": sweep.episodes_per_peg,
+        "max_attempts": sweep.max_attempts,
+    }
+    rows = []
+    if path.is_file():
+        document = json.loads(path.read_text())
+        protocol = {key: document["sweep"].get(key) for key in ("episodes_per_peg", "max_attempts")}
+        if protocol != {key: settings[key] for key in protocol}:
+            raise SpecError(
+                f"{path} was collected with {protocol}, the spec now asks for "
+                f"episodes_per_peg={sweep.episodes_per_peg}, max_attempts={sweep.max_attempts}: remove it "
+                "(and its datasets) to collect the sweep again"
+            )
+        rows = document["rows"]
     done = {_row_key(r) for r in rows}
     work = spec.outputs_dir / "depth_sweep"
     for seed in sweep.seeds:
@@ -61,6 +77,7 @@ def run_sweep(spec: ExperimentSpec) -> Path:
                     episodes_per_peg=sweep.episodes_per_peg,
                     seed=seed,
                     depth_bias_std_m=depth,
+                    max_attempts=sweep.max_attempts,
                     resume=collection_started(root),
                 )  # an interrupted collection continues
                 sigma = trajectories_sigma_ave_mm2(load_u_trajectories(root))
@@ -71,20 +88,7 @@ def run_sweep(spec: ExperimentSpec) -> Path:
                 }
             rows.append(row)
             rows.sort(key=_row_key)
-            path.write_text(
-                json.dumps(
-                    {
-                        "sweep": {
-                            "depth_bias_std_m": list(sweep.depth_bias_std_m),
-                            "seeds": list(sweep.seeds),
-                            "episodes_per_peg": sweep.episodes_per_peg,
-                        },
-                        "rows": rows,
-                    },
-                    indent=2,
-                )
-                + "\n"
-            )
+            path.write_text(json.dumps({"sweep": settings, "rows": rows}, indent=2) + "\n")
     return path
 
 

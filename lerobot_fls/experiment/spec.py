@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lerobot_fls.collect import MODES
+from lerobot_fls.collect import COLLECTION_MAX_ATTEMPTS, MODES
 from lerobot_fls.errors import SpecError
 from lerobot_fls.shield import SHIELD_MODES
 
@@ -29,6 +29,8 @@ class Collection:
     episodes_per_peg: int = 4
     exemplar_source_peg: int = 0
     depth_bias_std_m: float = 0.002
+    max_attempts: int = COLLECTION_MAX_ATTEMPTS
+    """Attempts per demonstration slot."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,8 @@ class DepthSweep:
     depth_bias_std_m: tuple[float, ...]
     seeds: tuple[int, ...]
     episodes_per_peg: int = 4
+    max_attempts: int = COLLECTION_MAX_ATTEMPTS
+    """Attempts per demonstration slot; at large depth errors slots run out of them."""
 
 
 @dataclass(frozen=True)
@@ -157,6 +161,8 @@ def load_spec(path: str | Path, outputs_dir: str | Path | None = None) -> Experi
     collections = {
         n: _build(Collection, n, t, f"{path} [collections.{n}]") for n, t in raw["collections"].items()
     }
+    for name, collection in collections.items():
+        _positive(collection.max_attempts, f"[collections.{name}] max_attempts")
     policies = {}
     for name, table in raw["policies"].items():
         table = dict(table, args=tuple(table.get("args", ())))
@@ -206,6 +212,7 @@ def load_spec(path: str | Path, outputs_dir: str | Path | None = None) -> Experi
             ),
             f"{path} [depth_sweep]",
         )
+        _positive(depth_sweep.max_attempts, "[depth_sweep] max_attempts")
         if not depth_sweep.depth_bias_std_m or not depth_sweep.seeds:
             raise SpecError(f"{path} [depth_sweep] needs at least one depth_bias_std_m and one seed")
         if min(depth_sweep.depth_bias_std_m) < 0:
