@@ -5,6 +5,12 @@ inherit them.
 """
 
 import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -20,3 +26,29 @@ def exemplar(tmp_path_factory):
     path = tmp_path_factory.mktemp("exemplar") / "constraints.json"
     constraint_set, u = run_exemplar(path, seed=0)
     return path, constraint_set, u
+
+
+def _sigterm_once_journaled(fls_args: list[str], attempts: dict[Path, int]) -> tuple[int, str]:
+    """Run ``fls <fls_args>`` in a process of its own; once every journal attempts folder holds its count of
+    attempt records, send it SIGTERM. Returns its exit status and standard error."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "lerobot_fls.cli", *fls_args], stderr=subprocess.PIPE, text=True
+    )
+    try:
+        for _ in range(1500):
+            if all(len(list(folder.glob("*.json"))) >= n for folder, n in attempts.items()):
+                break
+            if process.poll() is not None:
+                pytest.fail(f"fls {fls_args[0]} ended before it could be interrupted")
+            time.sleep(0.2)
+        process.send_signal(signal.SIGTERM)
+        _, stderr = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    return process.returncode, stderr
+
+
+@pytest.fixture
+def sigterm_once_journaled() -> Callable[[list[str], dict[Path, int]], tuple[int, str]]:
+    """``_sigterm_once_journaled``: stop an ``fls`` command mid-collection."""
+    return _sigterm_once_journaled

@@ -2,9 +2,6 @@
 
 import json
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import av
@@ -95,28 +92,14 @@ def _processes_naming(text: str) -> list[int]:
 
 
 @pytest.mark.slow
-def test_sigterm_during_the_side_by_side_collections_stops_both_and_a_rerun_finishes(tmp_path):
+def test_sigterm_during_the_side_by_side_collections_stops_both_and_a_rerun_finishes(
+    tmp_path, sigterm_once_journaled
+):
     out = tmp_path / "demo"
     args = ["demo", "--out", str(out), "--episodes", "1", "--episodes-per-peg", "1"]
-    process = subprocess.Popen(
-        [sys.executable, "-m", "lerobot_fls.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        attempts = [journal_path(out / "datasets" / mode) / "attempts" for mode in MODES]
-        for _ in range(1500):  # until both collections have journaled an attempt
-            if all(len(list(folder.glob("*.json"))) >= 1 for folder in attempts):
-                break
-            if process.poll() is not None:
-                pytest.fail("the demo ended before it could be interrupted")
-            time.sleep(0.2)
-        process.send_signal(signal.SIGTERM)
-        _, stderr = process.communicate(timeout=120)
-    finally:
-        process.kill()
-    assert process.returncode == 128 + signal.SIGTERM
+    attempts = {journal_path(out / "datasets" / mode) / "attempts": 1 for mode in MODES}
+    returncode, stderr = sigterm_once_journaled(args, attempts)  # both collections are under way
+    assert returncode == 128 + signal.SIGTERM
     assert "rerun the same command" in stderr and "Traceback" not in stderr
     assert _processes_naming(str(out)) == [], "no collection goes on after the demo stopped"
     assert main(args) == 0

@@ -4,7 +4,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -376,42 +375,16 @@ def test_a_root_that_cannot_be_made_is_one_line_that_claims_nothing_kept(tmp_pat
 
 
 @pytest.mark.slow
-def test_sigterm_keeps_every_finished_episode_and_says_how_to_resume(tmp_path, exemplar):
+def test_sigterm_keeps_every_finished_episode_and_says_how_to_resume(
+    tmp_path, exemplar, sigterm_once_journaled
+):
     path, _, _ = exemplar
     root = tmp_path / "interrupted"
-    process = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "lerobot_fls.cli",
-            "collect",
-            "--mode",
-            "normal",
-            "--constraints",
-            str(path),
-            "--root",
-            str(root),
-            "--repo-id",
-            "local/interrupted",
-            "--seed",
-            "1",
-        ],
-        stderr=subprocess.PIPE,
-        text=True,
+    args = ["collect", "--mode", "normal", "--constraints", str(path), "--root", str(root)]
+    returncode, stderr = sigterm_once_journaled(  # two attempts journaled: stopped mid-episode
+        [*args, "--repo-id", "local/interrupted", "--seed", "1"], {journal_path(root) / "attempts": 2}
     )
-    try:
-        records = journal_path(root) / "attempts"
-        for _ in range(600):  # wait until two attempts are journaled, then stop it mid-episode
-            if len(list(records.glob("*.json"))) >= 2:
-                break
-            if process.poll() is not None:
-                pytest.fail("the collection ended before it could be interrupted")
-            time.sleep(0.2)
-        process.send_signal(signal.SIGTERM)
-        _, stderr = process.communicate(timeout=120)
-    finally:
-        process.kill()
-    assert process.returncode == 128 + signal.SIGTERM
+    assert returncode == 128 + signal.SIGTERM
     assert "--resume" in stderr and "Traceback" not in stderr
     kept = json.loads((root / SIDECAR).read_text())["episodes"]
     assert 1 <= len(kept) < 12
