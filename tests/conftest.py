@@ -28,9 +28,11 @@ def exemplar(tmp_path_factory):
     return path, constraint_set, u
 
 
-def _sigterm_once_journaled(fls_args: list[str], attempts: dict[Path, int]) -> tuple[int, str]:
+def _signal_once_journaled(
+    fls_args: list[str], attempts: dict[Path, int], signum: int = signal.SIGTERM
+) -> tuple[int, str]:
     """Run ``fls <fls_args>`` in a process of its own; once every journal attempts folder holds its count of
-    attempt records, send it SIGTERM. Returns its exit status and standard error."""
+    attempt records, send it ``signum``. Returns its exit status and standard error."""
     process = subprocess.Popen(
         [sys.executable, "-m", "lerobot_fls.cli", *fls_args], stderr=subprocess.PIPE, text=True
     )
@@ -41,7 +43,7 @@ def _sigterm_once_journaled(fls_args: list[str], attempts: dict[Path, int]) -> t
             if process.poll() is not None:
                 pytest.fail(f"fls {fls_args[0]} ended before it could be interrupted")
             time.sleep(0.2)
-        process.send_signal(signal.SIGTERM)
+        process.send_signal(signum)
         _, stderr = process.communicate(timeout=120)
     finally:
         process.kill()
@@ -49,6 +51,6 @@ def _sigterm_once_journaled(fls_args: list[str], attempts: dict[Path, int]) -> t
 
 
 @pytest.fixture
-def sigterm_once_journaled() -> Callable[[list[str], dict[Path, int]], tuple[int, str]]:
-    """``_sigterm_once_journaled``: stop an ``fls`` command mid-collection."""
-    return _sigterm_once_journaled
+def signal_once_journaled() -> Callable[..., tuple[int, str]]:
+    """``_signal_once_journaled``: stop an ``fls`` command mid-collection."""
+    return _signal_once_journaled

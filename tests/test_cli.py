@@ -92,14 +92,15 @@ def _processes_naming(text: str) -> list[int]:
 
 
 @pytest.mark.slow
-def test_sigterm_during_the_side_by_side_collections_stops_both_and_a_rerun_finishes(
-    tmp_path, sigterm_once_journaled
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_during_the_side_by_side_collections_stops_both_and_a_rerun_finishes(
+    tmp_path, signal_once_journaled, signum
 ):
     out = tmp_path / "demo"
     args = ["demo", "--out", str(out), "--episodes", "1", "--episodes-per-peg", "1"]
     attempts = {journal_path(out / "datasets" / mode) / "attempts": 1 for mode in MODES}
-    returncode, stderr = sigterm_once_journaled(args, attempts)  # both collections are under way
-    assert returncode == 128 + signal.SIGTERM
+    returncode, stderr = signal_once_journaled(args, attempts, signum)  # both collections are under way
+    assert returncode == 128 + signum
     assert "rerun the same command" in stderr and "Traceback" not in stderr
     assert _processes_naming(str(out)) == [], "no collection goes on after the demo stopped"
     assert main(args) == 0

@@ -376,12 +376,12 @@ def test_a_root_that_cannot_be_made_is_one_line_that_claims_nothing_kept(tmp_pat
 
 @pytest.mark.slow
 def test_sigterm_keeps_every_finished_episode_and_says_how_to_resume(
-    tmp_path, exemplar, sigterm_once_journaled
+    tmp_path, exemplar, signal_once_journaled
 ):
     path, _, _ = exemplar
     root = tmp_path / "interrupted"
     args = ["collect", "--mode", "normal", "--constraints", str(path), "--root", str(root)]
-    returncode, stderr = sigterm_once_journaled(  # two attempts journaled: stopped mid-episode
+    returncode, stderr = signal_once_journaled(  # two attempts journaled: stopped mid-episode
         [*args, "--repo-id", "local/interrupted", "--seed", "1"], {journal_path(root) / "attempts": 2}
     )
     assert returncode == 128 + signal.SIGTERM
