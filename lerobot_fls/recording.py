@@ -152,12 +152,11 @@ def load_u_trajectories(root: str | Path, repo_id: str = "local/dataset") -> lis
     Reads only the tabular data (no video decoding).
     """
     dataset = open_dataset(root, repo_id)
-    table = dataset.hf_dataset.select_columns(["episode_index", "observation.state", "action"]).with_format(
-        "numpy"
-    )
-    episodes = np.asarray(table["episode_index"])
-    states = np.stack(table["observation.state"])
-    actions = np.stack(table["action"])
+    # Through pandas: the numpy format of ``datasets`` converts these list columns row by row (~1 ms a row).
+    table = dataset.hf_dataset.select_columns(["episode_index", "observation.state", "action"]).to_pandas()
+    episodes = table["episode_index"].to_numpy()
+    states = np.stack(table["observation.state"].to_numpy())
+    actions = np.stack(table["action"].to_numpy())
     trajectories = []
     for episode in np.unique(episodes):
         rows = np.flatnonzero(episodes == episode)
