@@ -193,8 +193,9 @@ def _collect_side_by_side(arguments: dict[str, list[str]], logs: Path) -> int:
     """Run ``fls collect`` with each mode's arguments, all at once in processes of their own (each
     collection is seeded on its own, so the datasets are those of runs one after the other). Prints each
     one's summary; its progress goes to ``logs/collect_<mode>.log``. Returns the first non-zero exit status.
-    SIGINT or SIGTERM to this process is passed on to each collection once (they run in a process group of
-    their own, so a terminal's Ctrl-C reaches them only this way), and each keeps what it has journaled."""
+    SIGINT or SIGTERM to this process is passed on to each collection once, as SIGTERM (they run in a
+    process group of their own, so a terminal's Ctrl-C reaches them only this way; SIGTERM, unlike SIGINT,
+    is never ignored by a background start), and each keeps what it has journaled."""
     runs = {}
     for mode, argv in arguments.items():
         with (logs / f"collect_{mode}.log").open("w") as log:
@@ -209,16 +210,15 @@ def _collect_side_by_side(arguments: dict[str, list[str]], logs: Path) -> int:
         with signals_as_interrupt():
             outputs = {mode: process.communicate()[0] for mode, process in runs.items()}
     except KeyboardInterrupt as interrupt:
-        signum = getattr(interrupt, "signum", signal.SIGINT)
         for process in runs.values():
             if process.poll() is None:
-                process.send_signal(signum)
+                process.send_signal(signal.SIGTERM)
         for process in runs.values():
             process.wait()
         raise CollectionInterrupted(
             f"interrupted: each collection keeps what it has journaled (logs in {logs}); rerun the same "
             "command to continue",
-            signum,
+            getattr(interrupt, "signum", signal.SIGINT),
         ) from interrupt
     status = 0
     for mode, process in runs.items():

@@ -32,9 +32,14 @@ def _signal_once_journaled(
     fls_args: list[str], attempts: dict[Path, int], signum: int = signal.SIGTERM
 ) -> tuple[int, str]:
     """Run ``fls <fls_args>`` in a process of its own; once every journal attempts folder holds its count of
-    attempt records, send it ``signum``. Returns its exit status and standard error."""
+    attempt records, send it ``signum``. Returns its exit status and standard error. The process starts
+    with SIGINT at its default (a suite started in the background inherits it ignored, and Python then
+    leaves it so)."""
     process = subprocess.Popen(
-        [sys.executable, "-m", "lerobot_fls.cli", *fls_args], stderr=subprocess.PIPE, text=True
+        [sys.executable, "-m", "lerobot_fls.cli", *fls_args],
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         for _ in range(1500):
