@@ -467,7 +467,8 @@ def collect(
         journal.create(header)
     else:
         raise CollectionError(
-            f"nothing to resume at {root}: neither a dataset nor a journal ({journal.path})"
+            f"nothing to resume at {root}: neither a dataset nor a journal ({journal.path}); "
+            "start the collection without --resume"
         )
     with journal.lock(), signals_as_interrupt():
         return _collect_from_journal(

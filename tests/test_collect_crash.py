@@ -43,12 +43,14 @@ def _collect(constraints, root, resume=False):
 
 @pytest.fixture(scope="module")
 def reference(exemplar, tmp_path_factory):
-    """The uninterrupted collection and the wall time of the CLI making it (s)."""
+    """The uninterrupted collection and the wall time (s) of the CLI's run from the moment its journal
+    exists (before it, nothing is written: the process is starting)."""
     path, _, _ = exemplar
     root = tmp_path_factory.mktemp("reference") / "dataset"
-    start = time.perf_counter()
-    subprocess.run(_cli(path, root), check=True, capture_output=True, timeout=600)
-    return _fingerprint(root), time.perf_counter() - start
+    process = subprocess.Popen(_cli(path, root), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    journal_made = _wait_for_journal(process, root)
+    assert process.wait(timeout=600) == 0
+    return _fingerprint(root), time.perf_counter() - journal_made
 
 
 def _cli(constraints_path, root, resume=False):
@@ -72,10 +74,21 @@ def _cli(constraints_path, root, resume=False):
     ] + (["--resume"] if resume else [])
 
 
-def _kill_after(command, seconds):
-    """Run ``command`` and SIGKILL it after ``seconds``; returns its exit status."""
+def _wait_for_journal(process: subprocess.Popen, root) -> float:
+    """Wait until the journal of ``root`` has its header (or ``process`` has ended); returns that moment
+    (``time.perf_counter``)."""
+    header = journal_path(root) / "journal.json"
+    while not header.is_file() and process.poll() is None:
+        time.sleep(0.02)
+    return time.perf_counter()
+
+
+def _kill_after(command, root, seconds):
+    """Run ``command`` and SIGKILL it ``seconds`` after the journal of ``root`` has its header; returns its
+    exit status."""
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
+        _wait_for_journal(process, root)
         return process.wait(timeout=seconds)
     except subprocess.TimeoutExpired:
         process.kill()
@@ -92,9 +105,9 @@ def test_sigkill_at_random_moments_then_resume_gives_the_uninterrupted_dataset(e
     for round_, fraction in enumerate(moments):
         root = tmp_path / f"round{round_}" / "dataset"
         root.parent.mkdir()
-        _kill_after(_cli(path, root), fraction * seconds)
+        _kill_after(_cli(path, root), root, fraction * seconds)
         if round_ == 0:
-            _kill_after(_cli(path, root, resume=True), rng.uniform(0.3, 0.8) * seconds)
+            _kill_after(_cli(path, root, resume=True), root, rng.uniform(0.3, 0.8) * seconds)
         result = subprocess.run(_cli(path, root, resume=True), capture_output=True, text=True, timeout=600)
         assert result.returncode == 0, (fraction, result.stderr[-2000:])
         assert _fingerprint(root) == expected, f"killed at {fraction:.2f} of the run"
