@@ -77,8 +77,8 @@ def _cli(constraints_path, root, resume=False):
 def _wait_for_journal(process: subprocess.Popen, root) -> float:
     """Wait until the journal of ``root`` has its header (or ``process`` has ended); returns that moment
     (``time.perf_counter``)."""
-    header = journal_path(root) / "journal.json"
-    while not header.is_file() and process.poll() is None:
+    journal = CollectionJournal(journal_path(root))
+    while not journal.exists() and process.poll() is None:
         time.sleep(0.02)
     return time.perf_counter()
 
