@@ -1,6 +1,6 @@
 """Throughput of lerobot_fls/PegTransfer-v0 on one core: env steps/s with the endoscope image on,
-mj_step time, port-IK time per call, render time per frame; then gymnasium's async vector env of one env
-per core replaying the same actions. Targets: >= 300 env steps/s on one core, and the vector env >= 1.8x
+mj_step time, port-IK time per call, render time per frame (against MuJoCo's full render of the same
+image); then gymnasium's async vector env of one env per core replaying the same actions. Targets: >= 300 env steps/s on one core, and the vector env >= 1.8x
 that on 2 cores.
 
 Runs the scripted oracle (the realistic load: contacts, grasps, IK motion) for a few episodes. The
@@ -74,6 +74,13 @@ def main() -> None:
     for _ in range(frames):
         env.render_camera("endoscope", env.image_size)
     render_ms = (time.perf_counter() - start) / frames * 1e3
+    full = mujoco.Renderer(physics.model, height=env.image_size[1], width=env.image_size[0])
+    start = time.perf_counter()
+    for _ in range(frames):
+        full.update_scene(physics.data, camera="endoscope")
+        full.render()
+    full_render_ms = (time.perf_counter() - start) / frames * 1e3
+    full.close()
     env.close()
 
     os.sched_setaffinity(0, cores)  # the vector env's workers inherit this process's cores
@@ -92,7 +99,10 @@ def main() -> None:
         f"mj_step: {mj_step_us:.1f} us  ({env.n_substeps} per env step = {mj_step_us * env.n_substeps / 1e3:.2f} ms)"
     )
     print(f"port IK per call (one arm, 10 Hz-sized move): {ik_ms:.3f} ms")
-    print(f"endoscope render per frame: {render_ms:.2f} ms")
+    print(
+        f"endoscope render per frame: {render_ms:.2f} ms against {full_render_ms:.2f} ms for MuJoCo's full scene "
+        f"(x{full_render_ms / render_ms:.2f}; the same image, hidden static geoms skipped)"
+    )
     speedup = vector_rate / env_rate
     print(
         f"async vector env, {len(cores)} envs on {len(cores)} cores: {vector_rate:.1f} steps/s, x{speedup:.2f} "

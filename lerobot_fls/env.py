@@ -53,6 +53,7 @@ from lerobot_fls.errors import ActionError, EnvConfigError
 from lerobot_fls.layout import ARMS, BoardLayout
 from lerobot_fls.physics import JAW_CLOSED_M, JAW_OPEN_M, FLSPhysics
 from lerobot_fls.port_ik import IKResult, PortIK
+from lerobot_fls.rendering import CameraRenderer
 from lerobot_fls.shield import ConstraintShield, ShieldStep
 from lerobot_fls.task import PLACED, STAGE_NAMES, StageTracker, task_string
 from lerobot_fls.video import labelled_side_by_side
@@ -173,7 +174,7 @@ class PegTransferEnv(gym.Env):
         }
         self.tracker = StageTracker(self.layout)
         # (camera, (width, height)) -> renderer, made lazily, in the process that renders
-        self._renderers: dict[tuple[str, tuple[int, int]], mujoco.Renderer] = {}
+        self._renderers: dict[tuple[str, tuple[int, int]], CameraRenderer] = {}
         _LIVE_ENVS.add(self)
         low = np.concatenate([TIP_LOW_M, TIP_LOW_M, [0.0, 0.0]]).astype(np.float32)
         high = np.concatenate([TIP_HIGH_M, TIP_HIGH_M, [1.0, 1.0]]).astype(np.float32)
@@ -355,10 +356,9 @@ class PegTransferEnv(gym.Env):
         height) and must fit the offscreen buffer (the larger of image and render sizes)."""
         renderer = self._renderers.get((camera, size))
         if renderer is None:
-            renderer = mujoco.Renderer(self.physics.model, height=size[1], width=size[0])
+            renderer = CameraRenderer(self.physics.model, camera, size)
             self._renderers[(camera, size)] = renderer
-        renderer.update_scene(self.physics.data, camera=camera)
-        return renderer.render()
+        return renderer.render(self.physics.data)
 
     def agent_pos(self) -> np.ndarray:
         """(8,) float32 current u: tip targets left, right (m), jaw states h left, right in {0, 1}."""

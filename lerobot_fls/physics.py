@@ -224,11 +224,15 @@ class FLSPhysics:
         self.ring_dof_adr = m.jnt_dofadr[m.joint("ring").id]
         self.ring_geoms = frozenset(i for i in range(m.ngeom) if m.geom_bodyid[i] == ring_body)
         self.ring_body = ring_body
-        # Per geom id: is it a forceps jaw, is it the board or a peg (lookups for the contact-force scan).
-        self.is_jaw_geom = np.zeros(m.ngeom, dtype=bool)
-        self.is_jaw_geom[list(set().union(*self.jaw_geoms.values()))] = True
-        self.is_board_or_peg_geom = np.array(
+        # (ngeom, ngeom): does a contact between these two geoms involve a forceps jaw and the board or a
+        # peg (the lookup of the contact-force scan, run every 10 ms).
+        is_jaw = np.zeros(m.ngeom, dtype=bool)
+        is_jaw[list(set().union(*self.jaw_geoms.values()))] = True
+        is_support = np.array(
             [m.geom(i).name == "board" or m.geom(i).name.startswith("peg") for i in range(m.ngeom)]
+        )
+        self.is_jaw_support_pair = (is_jaw[:, None] | is_jaw[None, :]) & (
+            is_support[:, None] | is_support[None, :]
         )
         self.link_geoms = {
             s: frozenset(
@@ -309,12 +313,12 @@ class FLSPhysics:
         d = self.data
         if d.ncon == 0:
             return 0.0
-        g1, g2 = d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon]
-        jaw = self.is_jaw_geom[g1] | self.is_jaw_geom[g2]
-        support = self.is_board_or_peg_geom[g1] | self.is_board_or_peg_geom[g2]
+        pairs = self.is_jaw_support_pair[d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon]]
+        if not pairs.any():
+            return 0.0
         force = np.zeros(6)
         largest = 0.0
-        for i in np.flatnonzero(jaw & support):
+        for i in np.flatnonzero(pairs):
             mujoco.mj_contactForce(self.model, d, int(i), force)
             largest = max(largest, float(force[0]))
         return largest
