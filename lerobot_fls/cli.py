@@ -408,10 +408,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment_run(args: argparse.Namespace) -> int:
-    from lerobot_fls.experiment.runner import run
+    from lerobot_fls.experiment.runner import pending_cells, run
     from lerobot_fls.experiment.spec import load_spec
 
     spec = load_spec(args.spec, args.outputs)
+    if args.dry_run:
+        pending = pending_cells(spec, args.cell)
+        for cell in spec.select(args.cell):
+            print(f"{'to run' if cell in pending else 'done  '}  {cell.name}  ({spec.result_path(cell)})")
+        print(f"{len(pending)} cell(s) to train and evaluate; nothing was run")
+        return 0
     written = run(spec, args.cell)
     print(f"{len(written)} cell(s) run; results under {spec.cells_dir}")
     return 0
@@ -580,14 +586,20 @@ def main(argv: list[str] | None = None) -> int:
     experiment = sub.add_parser("experiment", help="the paper's experiment: train and evaluate cells, report")
     experiment_sub = experiment.add_subparsers(dest="experiment_command", required=True)
     checkpoints = "folder holding the cells' checkpoints (default: the spec's)"
-    _experiment_command(
+    experiment_run = _experiment_command(
         experiment_sub,
         "run",
         "train (lerobot-train) and evaluate (lerobot-eval) every cell without a result file; resumes "
         "interrupted training",
         cmd_experiment_run,
         outputs_help="folder for datasets and checkpoints (default: the spec's)",
-    ).add_argument("--cell", action="append", help="run only this cell (repeatable)")
+    )
+    experiment_run.add_argument("--cell", action="append", help="run only this cell (repeatable)")
+    experiment_run.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="list which cells have a result and which would run; run nothing",
+    )
     _experiment_command(
         experiment_sub,
         "sweep",

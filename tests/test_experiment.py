@@ -144,6 +144,18 @@ def test_a_cell_with_a_result_is_not_run_again(tiny, capsys):
     assert "0 cell(s) run" in capsys.readouterr().out
 
 
+def test_dry_run_lists_done_and_pending_cells_and_runs_nothing(tiny, tmp_path, capsys):
+    spec_path = write_spec(tmp_path, outputs=tmp_path / "outputs")
+    (tmp_path / "cells").mkdir()
+    done = tiny.result_path(tiny.cells[0])
+    (tmp_path / "cells" / done.name).write_bytes(done.read_bytes())
+    assert main(["experiment", "run", "--spec", str(spec_path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "done    rnnpb_constrained_s0" in out and "to run  rnnpb_normal_s0" in out
+    assert "1 cell(s) to train and evaluate; nothing was run" in out
+    assert not (tmp_path / "outputs").exists()
+
+
 def test_a_cell_whose_dataset_differs_from_its_committed_cells_is_refused(tiny, tmp_path, capsys):
     spec_path = write_spec(tmp_path, outputs=tiny.outputs_dir)  # the datasets made already
     spec_path.write_text(spec_path.read_text().replace("seeds = [0]", "seeds = [0, 1]"))

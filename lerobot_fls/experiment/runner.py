@@ -315,9 +315,14 @@ def run_cell(spec: ExperimentSpec, cell: Cell) -> Path:
     return path
 
 
+def pending_cells(spec: ExperimentSpec, names: list[str] | None = None) -> list[Cell]:
+    """The selected cells (all without ``names``) that have no result file yet, in spec order."""
+    return [c for c in spec.select(names) if not spec.result_path(c).is_file()]
+
+
 def run(spec: ExperimentSpec, names: list[str] | None = None) -> list[Path]:
     """Run every selected cell that has no result yet, in spec order; returns the result files written."""
-    cells = [c for c in spec.select(names) if not spec.result_path(c).is_file()]
+    cells = pending_cells(spec, names)
     written = []
     for i, cell in enumerate(cells):
         print(f"== cell {i + 1}/{len(cells)}: {cell.name}", flush=True)
