@@ -1,7 +1,7 @@
 """Throughput of lerobot_fls/PegTransfer-v0 on one core: env steps/s with the endoscope image on,
 mj_step time, port-IK time per call, render time per frame (against MuJoCo's full render of the same
-image); then gymnasium's async vector env of one env per core replaying the same actions. Targets: >= 300 env steps/s on one core, and the vector env >= 1.8x
-that on 2 cores.
+image); then gymnasium's async vector env of one env per core replaying the same actions. Targets:
+>= 300 env steps/s on one core, and the vector env >= 1.8x that on 2 cores.
 
 Runs the scripted oracle (the realistic load: contacts, grasps, IK motion) for a few episodes. The
 reference, measured in the same run, is what one step's parts cost alone (the physics substeps, two IK
