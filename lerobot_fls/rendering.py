@@ -1,11 +1,12 @@
 """Camera images that skip drawing the static geoms a fixed camera can never see.
 
-MuJoCo hands every geom of the scene to OpenGL, and Mesa's software rasteriser fills the box's walls,
-cover and floor although none of their fragments survives the depth test behind the board. For a camera
+MuJoCo hands every geom of the scene to OpenGL, and Mesa's software rasteriser processes the box's
+walls, cover and floor although none of them shows in the endoscope's image (outside its view or
+behind the board). For a camera
 fixed in the world, a static geom (one welded to the world body) that changes no pixel of the static
 scene (every moving geom left out) is never seen in any frame: no moving geom can uncover it. Such geoms
 get alpha 0 in the renderer's own copy of the model, which MuJoCo skips, so each image is the same bytes
-as MuJoCo's full render at a fraction of the cost (the endoscope: about 0.6 of it, measured by
+as MuJoCo's full render at a fraction of the cost (the endoscope: about two thirds of it, measured by
 ``benchmarks/env_throughput.py``).
 """
 
