@@ -2,12 +2,11 @@
 
 MuJoCo hands every geom of the scene to OpenGL, and Mesa's software rasteriser processes the box's
 walls, cover and floor although none of them shows in the endoscope's image (outside its view or
-behind the board). For a camera
-fixed in the world, a static geom (one welded to the world body) that changes no pixel of the static
-scene (every moving geom left out) is never seen in any frame: no moving geom can uncover it. Such geoms
-get alpha 0 in the renderer's own copy of the model, which MuJoCo skips, so each image is the same bytes
-as MuJoCo's full render at a fraction of the cost (the endoscope: about two thirds of it, measured by
-``benchmarks/env_throughput.py``).
+behind the board). For a camera fixed in the world, a static geom (one welded to the world body) that
+changes no pixel of the static scene (every moving geom left out) is never seen in any frame: no
+moving geom can uncover it. Such geoms get alpha 0 in the renderer's own copy of the model, which
+MuJoCo skips, so each image is the same bytes as MuJoCo's full render at about two thirds of its cost
+for the endoscope (``benchmarks/env_throughput.py`` prints both).
 """
 
 from __future__ import annotations
