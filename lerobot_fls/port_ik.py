@@ -62,6 +62,12 @@ def _ik_model_xml() -> str:
     return spec.to_xml()
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two (3,) vectors: the products and differences of ``numpy.cross`` (the same bits), without
+    its general-axis handling (16 against 1.4 us a call, two calls per IK solve)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 class PortIK:
     """Tip-position IK with a hard port constraint for one arm, in the arm's base frame.
 
@@ -84,6 +90,8 @@ class PortIK:
         c, s = np.cos(base_yaw_rad), np.sin(base_yaw_rad)
         self.base_rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         self.port_m = np.asarray(port_m, dtype=float)
+        self.port_base_m = self.to_base(self.port_m)  # the port in the base frame (3,)
+        self.up_base = self.base_rot.T @ np.array([0.0, 0.0, 1.0])  # the world's up in the base frame (3,)
         self.max_iterations = max_iterations
         self.tolerance_m = tolerance_m
         self.reach_tolerance_m = reach_tolerance_m
@@ -109,10 +117,9 @@ class PortIK:
         self.solver.enable_joint_limits(True)
         self.solver.enable_velocity_limits(True)
         self.solver.dt = self.step_dt_s
-        port_base = self.to_base(self.port_m)
-        self.tip_task = self.solver.add_position_task(TIP_FRAME, port_base)
+        self.tip_task = self.solver.add_position_task(TIP_FRAME, self.port_base_m)
         self.tip_task.configure("tip", "soft", 1.0)
-        self.port_task = self.solver.add_position_task(VIRTUAL_FRAME, port_base)
+        self.port_task = self.solver.add_position_task(VIRTUAL_FRAME, self.port_base_m)
         self.port_task.configure("port", "hard", 1.0)
         self.roll_task = self.solver.add_orientation_task(TIP_FRAME, np.eye(3))
         self.roll_task.configure("roll", "soft", self.orientation_weight)
@@ -139,7 +146,7 @@ class PortIK:
         forceps = self.robot.get_T_world_frame(TIP_FRAME)
         axis = forceps[:3, 2]
         start = forceps[:3, 3] - SHAFT_FROM_FORCEPS_M[1] * axis
-        depth = float(np.dot(self.to_base(self.port_m) - start, axis))
+        depth = float(np.dot(self.port_base_m - start, axis))
         self.robot.set_joint(VIRTUAL_JOINT, float(np.clip(depth, *SHAFT_FROM_FORCEPS_M)))
         self.robot.update_kinematics()
 
@@ -151,12 +158,11 @@ class PortIK:
 
     def _roll_target(self, tip_base: np.ndarray) -> np.ndarray:
         """(3, 3) forceps orientation with z from the port to ``tip_base`` and the jaw axis x horizontal."""
-        z_axis = tip_base - self.to_base(self.port_m)
+        z_axis = tip_base - self.port_base_m
         z_axis /= np.linalg.norm(z_axis)
-        up = self.base_rot.T @ np.array([0.0, 0.0, 1.0])
-        x_axis = np.cross(up, z_axis)
+        x_axis = _cross(self.up_base, z_axis)
         x_axis /= np.linalg.norm(x_axis)
-        return np.column_stack([x_axis, np.cross(z_axis, x_axis), z_axis])
+        return np.column_stack([x_axis, _cross(z_axis, x_axis), z_axis])
 
     def home(self, q_seed: np.ndarray, tip_target_m: np.ndarray, iterations: int = 3000) -> IKResult:
         """Find a configuration with the shaft through the port and the tip on ``tip_target_m`` (3,),
@@ -197,7 +203,7 @@ class PortIK:
                 break
         tip_error = float(np.linalg.norm(previous - target_base))
         virtual = self.robot.get_T_world_frame(VIRTUAL_FRAME)[:3, 3]
-        port_error = float(np.linalg.norm(virtual - self.to_base(self.port_m)))
+        port_error = float(np.linalg.norm(virtual - self.port_base_m))
         # Out of reach: still far from the target although the tip no longer gets any closer.
         stuck = np.linalg.norm(previous - start) < 0.1 * self.reach_tolerance_m
         return IKResult(
