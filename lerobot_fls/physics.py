@@ -183,11 +183,10 @@ def build_spec(
 
 
 class ShaftState(NamedTuple):
-    """Where a forceps is: tip (3,) in m, unit shaft axis (3,) towards the tip, jaw opening (m)."""
+    """Where a forceps is: tip (3,) in m, unit shaft axis (3,) towards the tip."""
 
     tip_m: np.ndarray
     axis: np.ndarray
-    jaw_half_opening_m: float
 
 
 class FLSPhysics:
@@ -249,11 +248,10 @@ class FLSPhysics:
         return self.data.qpos[self.arm_qpos_adr[side]].copy()
 
     def shaft(self, side: str) -> ShaftState:
-        """Tip position, shaft direction and jaw half opening of arm ``side``'s forceps."""
+        """Tip position and shaft direction of arm ``side``'s forceps."""
         d = self.data
         rot = d.xmat[self.forceps_body[side]].reshape(3, 3)
-        jaw = float(np.mean(d.qpos[self.jaw_qpos_adr[side]]))
-        return ShaftState(d.xpos[self.tip_body[side]].copy(), rot[:, 2].copy(), jaw)
+        return ShaftState(d.xpos[self.tip_body[side]].copy(), rot[:, 2].copy())
 
     def port_error_m(self, side: str) -> float:
         """Distance (m) from arm ``side``'s port point to its shaft axis."""
