@@ -309,8 +309,6 @@ class FLSPhysics:
     def forceps_contact_force_n(self) -> float:
         """Largest normal force (N) of a forceps jaw on the board or a peg now; 0 without such a contact."""
         d = self.data
-        if d.ncon == 0:
-            return 0.0
         pairs = self.is_jaw_support_pair[d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon]]
         if not pairs.any():
             return 0.0
