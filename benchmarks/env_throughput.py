@@ -101,7 +101,7 @@ def main() -> None:
     print(f"port IK per call (one arm, 10 Hz-sized move): {ik_ms:.3f} ms")
     print(
         f"endoscope render per frame: {render_ms:.2f} ms against {full_render_ms:.2f} ms for MuJoCo's full scene "
-        f"(x{full_render_ms / render_ms:.2f}; the same image, hidden static geoms skipped)"
+        f"(x{full_render_ms / render_ms:.2f}; the same image without the geoms it cannot show)"
     )
     speedup = vector_rate / env_rate
     print(

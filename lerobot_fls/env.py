@@ -352,8 +352,8 @@ class PegTransferEnv(gym.Env):
         self.episode_seed = None
 
     def render_camera(self, camera: str, size: tuple[int, int]) -> np.ndarray:
-        """(height, width, 3) uint8 image of ``camera`` ("endoscope" or "overview"); ``size`` is (width,
-        height) and must fit the offscreen buffer (the larger of image and render sizes)."""
+        """(height, width, 3) uint8 image of ``camera`` ("endoscope", "trainer" or "overview"); ``size``
+        is (width, height) in pixels."""
         renderer = self._renderers.get((camera, size))
         if renderer is None:
             renderer = CameraRenderer(self.physics.model, camera, size)

@@ -6,7 +6,9 @@ behind the board). For a camera fixed in the world, a static geom (one welded to
 changes no pixel of the static scene (every moving geom left out) is never seen in any frame: no
 moving geom can uncover it. Such geoms get alpha 0 in the renderer's own copy of the model, which
 MuJoCo skips, so each image is the same bytes as MuJoCo's full render at about two thirds of its cost
-for the endoscope (``benchmarks/env_throughput.py`` prints both).
+for the endoscope (``benchmarks/env_throughput.py`` prints both). A moving geom whose bounding sphere
+lies wholly outside the camera's view frustum in the current state (the arms' links, for the endoscope)
+is skipped in that frame the same way, and the offscreen buffer has the image's size.
 """
 
 from __future__ import annotations
@@ -18,19 +20,37 @@ import numpy as np
 
 
 class CameraRenderer:
-    """Images of one fixed-size view of ``camera``; ``size`` is (width, height) in pixels and must fit the
-    model's offscreen buffer. Holds a GL context: make it in the process that renders, ``close()`` it
-    before a fork."""
+    """Images of one fixed-size view of ``camera``; ``size`` is (width, height) in pixels. Holds a GL
+    context: make it in the process that renders, ``close()`` it before a fork."""
 
     def __init__(self, model: mujoco.MjModel, camera: str, size: tuple[int, int]) -> None:
         self.camera = camera
-        self._model = copy.copy(model)  # geom alphas of its own; the physics never reads them
+        self._model = copy.copy(model)  # geom alphas and buffer size of its own; the physics never reads them
+        self._model.vis.global_.offwidth, self._model.vis.global_.offheight = size
         self._renderer = mujoco.Renderer(self._model, height=size[1], width=size[0])
         self.hidden_geoms = self._never_visible_static_geoms()
         self._model.geom_rgba[self.hidden_geoms, 3] = 0.0
+        self._frustum = _CameraFrustum.of_fixed_camera(self._model, camera, size)
+        m = self._model
+        self._moving_geoms = (
+            np.zeros(0, dtype=int)
+            if self._frustum is None
+            else np.flatnonzero(
+                (m.body_weldid[m.geom_bodyid] != 0) & (m.geom_rgba[:, 3] > 0) & (m.geom_rbound > 0)
+            )
+        )
+        self._moving_alpha = m.geom_rgba[self._moving_geoms, 3].copy()
+        self._moving_radius_m = m.geom_rbound[self._moving_geoms]
 
     def render(self, data: mujoco.MjData) -> np.ndarray:
         """(height, width, 3) uint8 image of ``camera`` in the state ``data`` (of the model given)."""
+        if self._frustum is not None and self._moving_geoms.size:
+            outside = self._frustum.excludes(data.geom_xpos[self._moving_geoms], self._moving_radius_m)
+            self._model.geom_rgba[self._moving_geoms, 3] = np.where(outside, 0.0, self._moving_alpha)
+        return self._draw(data)
+
+    def _draw(self, data: mujoco.MjData) -> np.ndarray:
+        """The image of the model's geoms with their current alphas."""
         self._renderer.update_scene(data, camera=self.camera)
         return self._renderer.render()
 
@@ -42,8 +62,7 @@ class CameraRenderer:
         """Indices of the static geoms whose removal leaves the static scene's image unchanged; none for a
         camera that moves (on a moving body or tracking one)."""
         m = self._model
-        cam = m.camera(self.camera).id
-        if m.body_weldid[m.cam_bodyid[cam]] != 0 or m.cam_mode[cam] != mujoco.mjtCamLight.mjCAMLIGHT_FIXED:
+        if not _is_fixed(m, m.camera(self.camera).id):
             return np.zeros(0, dtype=int)
         alpha = m.geom_rgba[:, 3].copy()
         static = np.flatnonzero((m.body_weldid[m.geom_bodyid] == 0) & (alpha > 0))
@@ -51,13 +70,59 @@ class CameraRenderer:
         mujoco.mj_forward(m, data)  # static geom poses do not depend on the joints
         m.geom_rgba[:, 3] = 0.0
         m.geom_rgba[static, 3] = alpha[static]
-        static_scene = self.render(data).copy()
+        static_scene = self._draw(data).copy()
         hidden = []
         for geom in static:
             m.geom_rgba[geom, 3] = 0.0
-            if np.array_equal(self.render(data), static_scene):
+            if np.array_equal(self._draw(data), static_scene):
                 hidden.append(geom)
             else:
                 m.geom_rgba[geom, 3] = alpha[geom]
         m.geom_rgba[:, 3] = alpha
         return np.array(hidden, dtype=int)
+
+
+def _is_fixed(model: mujoco.MjModel, cam: int) -> bool:
+    """Whether camera ``cam`` stays put in the world: on a static body and not tracking anything."""
+    return bool(
+        model.body_weldid[model.cam_bodyid[cam]] == 0
+        and model.cam_mode[cam] == mujoco.mjtCamLight.mjCAMLIGHT_FIXED
+    )
+
+
+class _CameraFrustum:
+    """The view frustum of a fixed perspective camera in the world frame: its side and near planes."""
+
+    # A sphere counts as outside a plane only beyond this distance (m), a margin over rounding.
+    MARGIN_M = 1e-3
+
+    def __init__(self, position_m: np.ndarray, normals: np.ndarray, offsets_m: np.ndarray) -> None:
+        self.position_m = position_m  # (3,) the camera's position
+        self.normals = normals  # (5, 3) outward unit normals: top, bottom, right, left, near
+        self.offsets_m = offsets_m  # (5,) each plane's signed distance from the camera along its normal
+
+    @classmethod
+    def of_fixed_camera(
+        cls, model: mujoco.MjModel, camera: str, size: tuple[int, int]
+    ) -> _CameraFrustum | None:
+        """The frustum of ``camera`` for an image of ``size`` (width, height); None for a camera that
+        moves or whose projection is not given by its vertical field of view alone."""
+        cam = model.camera(camera).id
+        perspective = model.cam_projection[cam] == mujoco.mjtProjection.mjPROJ_PERSPECTIVE
+        if not _is_fixed(model, cam) or not perspective or np.any(model.cam_sensorsize[cam] > 0):
+            return None
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        axes = data.cam_xmat[cam].reshape(3, 3)  # columns: the camera's x (right), y (up), z (backwards)
+        tan_y = np.tan(np.deg2rad(model.cam_fovy[cam]) / 2)
+        tan_x = tan_y * size[0] / size[1]
+        in_camera = np.array([[0, 1, tan_y], [0, -1, tan_y], [1, 0, tan_x], [-1, 0, tan_x], [0, 0, 1]])
+        in_camera /= np.linalg.norm(in_camera, axis=1, keepdims=True)
+        z_near_m = model.vis.map.znear * model.stat.extent
+        offsets = np.array([0, 0, 0, 0, -z_near_m])
+        return cls(data.cam_xpos[cam].copy(), in_camera @ axes.T, offsets)
+
+    def excludes(self, centres_m: np.ndarray, radii_m: np.ndarray) -> np.ndarray:
+        """(n,) bool: whether each sphere (centres (n, 3), radii (n,), m) lies wholly outside the frustum."""
+        distance = (centres_m - self.position_m) @ self.normals.T - self.offsets_m
+        return np.any(distance > (radii_m + self.MARGIN_M)[:, None], axis=1)

@@ -1,4 +1,5 @@
-"""Camera images without the never-visible static geoms: the same bytes as MuJoCo's full render."""
+"""Camera images without the never-visible static geoms and the moving geoms outside the view: the same
+bytes as MuJoCo's full render."""
 
 import mujoco
 import numpy as np
@@ -56,10 +57,27 @@ def test_a_fixed_camera_skips_only_static_geoms_it_cannot_see(scene):
     full.close()
 
 
+def test_a_moving_geom_is_skipped_in_the_frames_it_is_outside_the_view(scene):
+    model, data = scene
+    renderer = CameraRenderer(model, "fixed", (64, 48))
+    full = mujoco.Renderer(model, height=48, width=64)
+    moving = model.geom("moving").id
+    for side_m, outside in ((0.0, False), (3.0, True), (0.1, False)):  # in view, far to the side, back
+        data.qpos[:3] = (-0.3, side_m, 0.6)
+        mujoco.mj_forward(model, data)
+        full.update_scene(data, camera="fixed")
+        np.testing.assert_array_equal(renderer.render(data), full.render())
+        assert (renderer._model.geom_rgba[moving, 3] == 0.0) == outside
+    renderer.close()
+    full.close()
+
+
 def test_a_camera_on_a_moving_body_skips_nothing(scene):
-    model, _ = scene
+    model, data = scene
     renderer = CameraRenderer(model, "riding", (64, 48))
     assert len(renderer.hidden_geoms) == 0
+    renderer.render(data)
+    assert renderer._model.geom_rgba[:, 3].min() == 1.0
     renderer.close()
 
 
@@ -82,7 +100,9 @@ def test_env_images_are_the_bytes_of_mujocos_full_render():
                     )
                     compared += 1
     assert compared == 120
-    assert len(env._renderers[("endoscope", env.image_size)].hidden_geoms) > 0
+    endoscope = env._renderers[("endoscope", env.image_size)]
+    assert len(endoscope.hidden_geoms) > 0
+    assert np.any(endoscope._model.geom_rgba[endoscope._moving_geoms, 3] == 0.0)  # the arms' links
     env.close()
     for renderer in full.values():
         renderer.close()
