@@ -221,8 +221,12 @@ class FLSPhysics:
         ring_body = m.body("ring").id
         self.ring_qpos_adr = m.jnt_qposadr[m.joint("ring").id]
         self.ring_dof_adr = m.jnt_dofadr[m.joint("ring").id]
-        self.ring_geoms = frozenset(i for i in range(m.ngeom) if m.geom_bodyid[i] == ring_body)
+        self.is_ring_geom = m.geom_bodyid == ring_body  # (ngeom,)
+        self.ring_geoms = np.flatnonzero(self.is_ring_geom)
         self.ring_body = ring_body
+        self.ring_lug_geoms = np.array([m.geom(f"ring_lug{k}").id for k in range(6)])
+        # (ngeom,) each geom's name as ring_contacts reports it
+        self.contact_names = tuple(m.geom(i).name.replace("/", "_") for i in range(m.ngeom))
         # (ngeom, ngeom): does a contact between these two geoms involve a forceps jaw and the board or a
         # peg (the lookup of the contact-force scan, run every 10 ms).
         is_jaw = np.zeros(m.ngeom, dtype=bool)
@@ -277,8 +281,7 @@ class FLSPhysics:
 
     def ring_lug_centres_m(self) -> np.ndarray:
         """(6, 3) world positions of the six lug centres, lug k at ring yaw + k * 60 deg."""
-        m, d = self.model, self.data
-        return np.array([d.geom_xpos[m.geom(f"ring_lug{k}").id] for k in range(6)])
+        return self.data.geom_xpos[self.ring_lug_geoms]  # indexing copies
 
     def ring_bottom_z_m(self) -> float:
         """Lowest z (m) of the ring's geoms (axis-aligned bounding boxes of the box geoms)."""
@@ -293,18 +296,11 @@ class FLSPhysics:
     # --- contacts ---------------------------------------------------------------------------
     def ring_contacts(self) -> set[str]:
         """Names of what touches the ring now: "left_jaw_a", "right_jaw_b", "board", "peg3", ..."""
-        m, d = self.model, self.data
-        touching = set()
-        for c in d.contact[: d.ncon]:
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if g1 in self.ring_geoms and g2 not in self.ring_geoms:
-                other = g2
-            elif g2 in self.ring_geoms and g1 not in self.ring_geoms:
-                other = g1
-            else:
-                continue
-            touching.add(m.geom(other).name.replace("/", "_"))
-        return touching
+        d = self.data
+        first, second = d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon]
+        ring_first, ring_second = self.is_ring_geom[first], self.is_ring_geom[second]
+        others = np.concatenate([second[ring_first & ~ring_second], first[ring_second & ~ring_first]])
+        return {self.contact_names[g] for g in others}
 
     def forceps_contact_force_n(self) -> float:
         """Largest normal force (N) of a forceps jaw on the board or a peg now; 0 without such a contact."""
