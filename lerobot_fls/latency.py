@@ -26,7 +26,8 @@ def select_action_latency_ms(
     policy, preprocessor, postprocessor, env: PegTransferEnv, steps: int, warmup: int = 10
 ) -> dict[str, np.ndarray]:
     """Wall times (ms) over a closed-loop rollout at batch 1, each (steps,): ``select_action`` alone
-    (``"select_action"``), and the policy's pre- and postprocessor together (``"processors"``)."""
+    (``"select_action"``), and the policy's pre- and postprocessor together (``"processors"``). ``select_action``
+    runs under ``torch.inference_mode``, as in ``lerobot-eval``'s rollout."""
     obs, _ = env.reset(seed=0, options={"source_peg": 0})
     policy.reset()
     times: dict[str, list[float]] = {"select_action": [], "processors": []}
@@ -35,7 +36,8 @@ def select_action_latency_ms(
         start = time.perf_counter()
         batch = preprocessor(observation)
         preprocessed = time.perf_counter()
-        action = policy.select_action(batch)
+        with torch.inference_mode():
+            action = policy.select_action(batch)
         selected = time.perf_counter()
         command = postprocessor(action)
         postprocessed = time.perf_counter()

@@ -252,6 +252,18 @@ class RNNPBPolicy(PreTrainedPolicy):
         )
         self.reset()
 
+    def train(self, mode: bool = True) -> RNNPBPolicy:
+        """Training or eval mode. In eval mode the autoencoder's kernels are stored channels-last like its
+        feature maps, so that execution does not re-lay them out at every step (0.1 ms of a 1.7 ms
+        ``select_action``, the same results); in training mode contiguous, the layout LeRobot's optimizer
+        checkpoint needs."""
+        super().train(mode)
+        layout = torch.contiguous_format if mode else torch.channels_last
+        for kernel in self.autoencoder.parameters():
+            if kernel.dim() == 4:
+                kernel.data = kernel.data.contiguous(memory_format=layout)
+        return self
+
     def get_optim_params(self) -> list[nn.Parameter]:
         """The trained parameters: the autoencoder, the RNN and the parametric biases (not the averages)."""
         return [p for name, p in self.named_parameters() if not name.startswith("rnn_average.")]

@@ -441,6 +441,23 @@ def test_select_action_executes_head_0_or_the_temporal_ensemble_of_the_chunks(me
         ensembled.reset()
 
 
+def test_eval_mode_lays_the_kernels_out_channels_last_with_the_same_actions(meta):
+    policy = make_policy(small_config(), ds_meta=meta).eval()
+    kernels = [p for p in policy.autoencoder.parameters() if p.dim() == 4]
+    assert kernels and all(k.is_contiguous(memory_format=torch.channels_last) for k in kernels)
+    obs = observation(2)
+    with torch.inference_mode():
+        channels_last = policy.select_action(obs)
+    for kernel in kernels:
+        kernel.data = kernel.data.contiguous()
+    policy.reset()
+    with torch.inference_mode():
+        contiguous = policy.select_action(obs)
+    assert torch.equal(channels_last, contiguous)
+    policy.eval().train()  # back to the layout LeRobot's optimizer checkpoint needs
+    assert all(k.is_contiguous() for k in kernels)
+
+
 def test_execution_pb_choices(meta, batch):
     policy = make_policy(small_config(), ds_meta=meta)
     with torch.no_grad():
