@@ -26,8 +26,8 @@ def select_action_latency_ms(
     policy, preprocessor, postprocessor, env: PegTransferEnv, steps: int, warmup: int = 10
 ) -> dict[str, np.ndarray]:
     """Wall times (ms) over a closed-loop rollout at batch 1, each (steps,): ``select_action`` alone
-    (``"select_action"``), and the policy's pre- and postprocessor together (``"processors"``). ``select_action``
-    runs under ``torch.inference_mode``, as in ``lerobot-eval``'s rollout."""
+    (``"select_action"``, under ``torch.inference_mode`` as in ``lerobot-eval``'s rollout), and the
+    policy's pre- and postprocessor together (``"processors"``)."""
     obs, _ = env.reset(seed=0, options={"source_peg": 0})
     policy.reset()
     times: dict[str, list[float]] = {"select_action": [], "processors": []}

@@ -1,14 +1,14 @@
-"""Camera images that skip drawing the static geoms a fixed camera can never see.
+"""Camera images that skip drawing the geoms a fixed camera cannot see.
 
 MuJoCo hands every geom of the scene to OpenGL, and Mesa's software rasteriser processes the box's
-walls, cover and floor although none of them shows in the endoscope's image (outside its view or
-behind the board). For a camera fixed in the world, a static geom (one welded to the world body) that
-changes no pixel of the static scene (every moving geom left out) is never seen in any frame: no
-moving geom can uncover it. Such geoms get alpha 0 in the renderer's own copy of the model, which
-MuJoCo skips, so each image is the same bytes as MuJoCo's full render at about two thirds of its cost
-for the endoscope (``benchmarks/env_throughput.py`` prints both). A moving geom whose bounding sphere
-lies wholly outside the camera's view frustum in the current state (the arms' links, for the endoscope)
-is skipped in that frame the same way, and the offscreen buffer has the image's size.
+walls, cover and floor and the arms' links although none of them shows in the endoscope's image
+(outside its view or behind the board). For a camera fixed in the world, a static geom (one welded to
+the world body) that changes no pixel of the static scene (every moving geom left out) is never seen
+in any frame: no moving geom can uncover it. A moving geom whose bounding sphere lies wholly outside
+the camera's view frustum shows in no pixel of the current frame. Such geoms get alpha 0 in the
+renderer's own copy of the model (the static ones once, the moving ones frame by frame), which MuJoCo
+skips, so each image is the same bytes as MuJoCo's full render at about half its cost for the
+endoscope (``benchmarks/env_throughput.py`` prints both).
 """
 
 from __future__ import annotations
