@@ -6,6 +6,9 @@ DISTRIBUTIONS := .[test] envs policies[analysis]
 PYPROJECTS := $(foreach d,$(DISTRIBUTIONS),$(firstword $(subst [, ,$(d)))/pyproject.toml)
 STAMP := $(VENV)/.installed
 RUN_ENV := MUJOCO_GL=egl HF_HUB_OFFLINE=1
+# lerobot-train's: one torch thread, PyTorch's transparent huge pages for large tensors (the same checkpoint,
+# fewer page faults); lerobot_fls/experiment/runner.py's TRAINING_ENV for the paper's cells
+TRAIN_ENV := OMP_NUM_THREADS=1 THP_MEM_ALLOC_ENABLE=1
 
 # The first candidate that actually runs as Python 3.12 (a pyenv shim may exist and still fail).
 is_python312 = $(if $(1),$(shell $(1) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' >/dev/null 2>&1 && echo $(1)))
@@ -48,7 +51,7 @@ RNNPB_STEPS ?= 2200
 rnnpb: setup
 	@test -d $(RNNPB_DATA) || { echo "error: $(RNNPB_DATA) is missing: run make demo first" >&2; exit 1; }
 	rm -rf $(RNNPB_OUT)
-	OMP_NUM_THREADS=1 $(RUN_ENV) $(VENV)/bin/lerobot-train --policy.type=rnnpb --dataset.repo_id=local/fls \
+	$(TRAIN_ENV) $(RUN_ENV) $(VENV)/bin/lerobot-train --policy.type=rnnpb --dataset.repo_id=local/fls \
 	  --dataset.root=$(RNNPB_DATA) --dataset.video_backend=pyav --policy.device=cpu --policy.push_to_hub=false \
 	  --policy.sequence_length=330 --batch_size=8 --num_workers=2 --seed=0 --steps=$(RNNPB_STEPS) --save_freq=200 \
 	  --wandb.enable=false --output_dir=$(RNNPB_OUT)/train
@@ -70,7 +73,7 @@ bench: setup
 	$(RUN_ENV) $(VENV)/bin/python benchmarks/env_throughput.py
 	$(RUN_ENV) $(VENV)/bin/python benchmarks/collection_time.py
 	$(RUN_ENV) $(VENV)/bin/python benchmarks/demo_time.py
-	OMP_NUM_THREADS=1 $(RUN_ENV) $(VENV)/bin/python benchmarks/policy_latency.py
+	$(TRAIN_ENV) $(RUN_ENV) $(VENV)/bin/python benchmarks/policy_latency.py
 
 clean:
 	rm -rf $(VENV) outputs build .pytest_cache .hypothesis .mypy_cache

@@ -3,7 +3,9 @@
 A cell whose result file exists is skipped. A cell interrupted mid-training resumes from its last
 checkpoint (``lerobot-train --resume=true``); one interrupted during evaluation is evaluated again
 (evaluation is deterministic). Training runs with ``OMP_NUM_THREADS=1``: on 2 cores the main
-process and the data workers otherwise oversubscribe the CPU.
+process and the data workers otherwise oversubscribe the CPU. ``TRAINING_ENV`` also backs PyTorch's
+large CPU tensors with transparent huge pages (a batch's 331-frame windows as float, the autoencoder's
+activations): fewer page faults, the same checkpoint.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ RESULT_FORMAT = "lerobot_fls.experiment.cell"
 LOSS_PATTERN = re.compile(r"\bloss:([-+0-9.eE]+)")
 LOAD_SAMPLE_S = 30.0
 TRAIN_MODULE = ("-m", "lerobot.scripts.lerobot_train")
+# lerobot-train's environment: one torch thread, PyTorch's transparent huge pages for tensors >= 2 MB
+TRAINING_ENV = {"OMP_NUM_THREADS": "1", "THP_MEM_ALLOC_ENABLE": "1"}
 
 
 def longest_episode_frames(root: Path) -> int:
@@ -106,7 +110,7 @@ def _run_training(
     command: list[str], log_path: Path, total_steps: int, start_step: int, desc: str
 ) -> list[tuple[int, float]]:
     """Run ``lerobot-train``, its output appended to ``log_path``; returns (step, loss) of its log lines."""
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, **TRAINING_ENV}
     losses: list[tuple[int, float]] = []
     with (
         log_path.open("a") as log,
