@@ -231,9 +231,7 @@ class FLSPhysics:
         # peg (the lookup of the contact-force scan, run every 10 ms).
         is_jaw = np.zeros(m.ngeom, dtype=bool)
         is_jaw[list(set().union(*self.jaw_geoms.values()))] = True
-        is_support = np.array(
-            [m.geom(i).name == "board" or m.geom(i).name.startswith("peg") for i in range(m.ngeom)]
-        )
+        is_support = np.array([name == "board" or name.startswith("peg") for name in self.contact_names])
         self.is_jaw_support_pair = (is_jaw[:, None] | is_jaw[None, :]) & (
             is_support[:, None] | is_support[None, :]
         )

@@ -28,23 +28,25 @@ class CameraRenderer:
         self._model = copy.copy(model)  # geom alphas and buffer size of its own; the physics never reads them
         self._model.vis.global_.offwidth, self._model.vis.global_.offheight = size
         self._renderer = mujoco.Renderer(self._model, height=size[1], width=size[0])
-        self.hidden_geoms = self._never_visible_static_geoms()
-        self._model.geom_rgba[self.hidden_geoms, 3] = 0.0
-        self._frustum = _CameraFrustum.of_fixed_camera(self._model, camera, size)
         m = self._model
-        self._moving_geoms = (
-            np.zeros(0, dtype=int)
-            if self._frustum is None
-            else np.flatnonzero(
-                (m.body_weldid[m.geom_bodyid] != 0) & (m.geom_rgba[:, 3] > 0) & (m.geom_rbound > 0)
-            )
+        cam = m.camera(camera).id
+        self.hidden_geoms = np.zeros(0, dtype=int)
+        self._frustum: _CameraFrustum | None = None
+        if _is_fixed(m, cam):
+            rest = mujoco.MjData(m)
+            mujoco.mj_forward(m, rest)  # the static geoms' and the camera's poses do not depend on the joints
+            self.hidden_geoms = self._never_visible_static_geoms(rest)
+            m.geom_rgba[self.hidden_geoms, 3] = 0.0
+            self._frustum = _CameraFrustum.of_fixed_camera(m, cam, size, rest)
+        self._moving_geoms = np.flatnonzero(
+            (m.body_weldid[m.geom_bodyid] != 0) & (m.geom_rgba[:, 3] > 0) & (m.geom_rbound > 0)
         )
         self._moving_alpha = m.geom_rgba[self._moving_geoms, 3].copy()
         self._moving_radius_m = m.geom_rbound[self._moving_geoms]
 
     def render(self, data: mujoco.MjData) -> np.ndarray:
         """(height, width, 3) uint8 image of ``camera`` in the state ``data`` (of the model given)."""
-        if self._frustum is not None and self._moving_geoms.size:
+        if self._frustum is not None:
             outside = self._frustum.excludes(data.geom_xpos[self._moving_geoms], self._moving_radius_m)
             self._model.geom_rgba[self._moving_geoms, 3] = np.where(outside, 0.0, self._moving_alpha)
         return self._draw(data)
@@ -58,23 +60,19 @@ class CameraRenderer:
         """Release the GL context."""
         self._renderer.close()
 
-    def _never_visible_static_geoms(self) -> np.ndarray:
-        """Indices of the static geoms whose removal leaves the static scene's image unchanged; none for a
-        camera that moves (on a moving body or tracking one)."""
+    def _never_visible_static_geoms(self, rest: mujoco.MjData) -> np.ndarray:
+        """Indices of the static geoms whose removal leaves the static scene's image unchanged, for a fixed
+        camera; ``rest`` is a state of the model after ``mj_forward``."""
         m = self._model
-        if not _is_fixed(m, m.camera(self.camera).id):
-            return np.zeros(0, dtype=int)
         alpha = m.geom_rgba[:, 3].copy()
         static = np.flatnonzero((m.body_weldid[m.geom_bodyid] == 0) & (alpha > 0))
-        data = mujoco.MjData(m)
-        mujoco.mj_forward(m, data)  # static geom poses do not depend on the joints
         m.geom_rgba[:, 3] = 0.0
         m.geom_rgba[static, 3] = alpha[static]
-        static_scene = self._draw(data).copy()
+        static_scene = self._draw(rest).copy()
         hidden = []
         for geom in static:
             m.geom_rgba[geom, 3] = 0.0
-            if np.array_equal(self._draw(data), static_scene):
+            if np.array_equal(self._draw(rest), static_scene):
                 hidden.append(geom)
             else:
                 m.geom_rgba[geom, 3] = alpha[geom]
@@ -103,24 +101,22 @@ class _CameraFrustum:
 
     @classmethod
     def of_fixed_camera(
-        cls, model: mujoco.MjModel, camera: str, size: tuple[int, int]
+        cls, model: mujoco.MjModel, cam: int, size: tuple[int, int], rest: mujoco.MjData
     ) -> _CameraFrustum | None:
-        """The frustum of ``camera`` for an image of ``size`` (width, height); None for a camera that
-        moves or whose projection is not given by its vertical field of view alone."""
-        cam = model.camera(camera).id
+        """The frustum of the fixed camera ``cam`` for an image of ``size`` (width, height), its pose from
+        ``rest`` (a state after ``mj_forward``); None where the projection is not given by the vertical
+        field of view alone."""
         perspective = model.cam_projection[cam] == mujoco.mjtProjection.mjPROJ_PERSPECTIVE
-        if not _is_fixed(model, cam) or not perspective or np.any(model.cam_sensorsize[cam] > 0):
+        if not perspective or np.any(model.cam_sensorsize[cam] > 0):
             return None
-        data = mujoco.MjData(model)
-        mujoco.mj_forward(model, data)
-        axes = data.cam_xmat[cam].reshape(3, 3)  # columns: the camera's x (right), y (up), z (backwards)
+        axes = rest.cam_xmat[cam].reshape(3, 3)  # columns: the camera's x (right), y (up), z (backwards)
         tan_y = np.tan(np.deg2rad(model.cam_fovy[cam]) / 2)
         tan_x = tan_y * size[0] / size[1]
         in_camera = np.array([[0, 1, tan_y], [0, -1, tan_y], [1, 0, tan_x], [-1, 0, tan_x], [0, 0, 1]])
         in_camera /= np.linalg.norm(in_camera, axis=1, keepdims=True)
         z_near_m = model.vis.map.znear * model.stat.extent
         offsets = np.array([0, 0, 0, 0, -z_near_m])
-        return cls(data.cam_xpos[cam].copy(), in_camera @ axes.T, offsets)
+        return cls(rest.cam_xpos[cam].copy(), in_camera @ axes.T, offsets)
 
     def excludes(self, centres_m: np.ndarray, radii_m: np.ndarray) -> np.ndarray:
         """(n,) bool: whether each sphere (centres (n, 3), radii (n,), m) lies wholly outside the frustum."""
