@@ -6,9 +6,9 @@ DISTRIBUTIONS := .[test] envs policies[analysis]
 PYPROJECTS := $(foreach d,$(DISTRIBUTIONS),$(firstword $(subst [, ,$(d)))/pyproject.toml)
 STAMP := $(VENV)/.installed
 RUN_ENV := MUJOCO_GL=egl HF_HUB_OFFLINE=1
-# lerobot-train's: one torch thread, PyTorch's transparent huge pages for large tensors (the same checkpoint,
-# fewer page faults); lerobot_fls/experiment/runner.py's TRAINING_ENV for the paper's cells
-TRAIN_ENV := OMP_NUM_THREADS=1 THP_MEM_ALLOC_ENABLE=1
+# lerobot-train's environment, lerobot_fls/constants.py's TRAINING_ENV (one torch thread; large tensors' memory
+# kept between updates): read from the installed package when a recipe runs
+TRAIN_ENV = $(shell $(VENV)/bin/python -c 'from lerobot_fls.constants import TRAINING_ENV as e; print(*(f"{k}={v}" for k, v in e.items()))')
 
 # The first candidate that actually runs as Python 3.12 (a pyenv shim may exist and still fail).
 is_python312 = $(if $(1),$(shell $(1) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' >/dev/null 2>&1 && echo $(1)))
@@ -74,6 +74,7 @@ bench: setup
 	$(RUN_ENV) $(VENV)/bin/python benchmarks/collection_time.py
 	$(RUN_ENV) $(VENV)/bin/python benchmarks/demo_time.py
 	$(TRAIN_ENV) $(RUN_ENV) $(VENV)/bin/python benchmarks/policy_latency.py
+	$(RUN_ENV) $(VENV)/bin/python benchmarks/training_time.py
 
 clean:
 	rm -rf $(VENV) outputs build .pytest_cache .hypothesis .mypy_cache

@@ -18,6 +18,7 @@ from lerobot_policy_rnnpb import RNNPBPolicy
 from lerobot_policy_rnnpb.latent_pca import LatentPCAConfig, latent_pca_main
 from safetensors.torch import load_file
 
+from lerobot_fls.constants import TRAINING_ENV
 from lerobot_fls.recording import record_oracle_dataset
 
 pytestmark = pytest.mark.slow
@@ -91,6 +92,21 @@ def test_plugin_is_discovered_in_a_fresh_interpreter():
         "lerobot_policy_rnnpb.configuration_rnnpb",
         "BinarizeActionProcessorStep",
     ]
+
+
+def test_make_rnnpb_runs_lerobot_train_in_the_training_env():
+    repository = Path(__file__).resolve().parents[1]
+    result = subprocess.run(
+        ["make", "-n", "rnnpb", f"VENV={sys.prefix}"],
+        cwd=repository,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    train_line = next(line for line in result.stdout.splitlines() if "lerobot-train" in line)
+    settings = " ".join(f"{k}={v}" for k, v in TRAINING_ENV.items())
+    assert train_line.startswith(settings + " "), train_line
 
 
 def test_train_writes_checkpoints_with_their_normalization_and_evaluates(train_dir):

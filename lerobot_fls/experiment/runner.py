@@ -2,10 +2,8 @@
 
 A cell whose result file exists is skipped. A cell interrupted mid-training resumes from its last
 checkpoint (``lerobot-train --resume=true``); one interrupted during evaluation is evaluated again
-(evaluation is deterministic). Training runs with ``OMP_NUM_THREADS=1``: on 2 cores the main
-process and the data workers otherwise oversubscribe the CPU. ``TRAINING_ENV`` also backs PyTorch's
-large CPU tensors with transparent huge pages (a batch's 331-frame windows as float, the autoencoder's
-activations): fewer page faults, the same checkpoint.
+(evaluation is deterministic). Training runs in ``lerobot_fls.constants.TRAINING_ENV`` (one torch
+thread; large tensors' memory kept between updates: fewer page faults, the same checkpoint).
 """
 
 from __future__ import annotations
@@ -26,6 +24,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 import lerobot_fls
+from lerobot_fls.constants import TRAINING_ENV
 from lerobot_fls.errors import CellFailed
 from lerobot_fls.evaluation import episode_records, evaluate_policy
 from lerobot_fls.experiment.datasets import dataset_hash, ensure_collection, repo_id
@@ -39,8 +38,6 @@ RESULT_FORMAT = "lerobot_fls.experiment.cell"
 LOSS_PATTERN = re.compile(r"\bloss:([-+0-9.eE]+)")
 LOAD_SAMPLE_S = 30.0
 TRAIN_MODULE = ("-m", "lerobot.scripts.lerobot_train")
-# lerobot-train's environment: one torch thread, PyTorch's transparent huge pages for tensors >= 2 MB
-TRAINING_ENV = {"OMP_NUM_THREADS": "1", "THP_MEM_ALLOC_ENABLE": "1"}
 
 
 def longest_episode_frames(root: Path) -> int:
