@@ -44,7 +44,7 @@ demo: setup
 	$(RUN_ENV) $(VENV)/bin/fls demo --out outputs/demo
 
 # The imitation experiment on the demo's constrained dataset (run `make demo` first): RNNPB trained by
-# lerobot-train on CPU, then `fls evaluate` on every source peg. About 28 min on 2 cores.
+# lerobot-train on CPU, then `fls evaluate` on every source peg. About 25 min on 2 cores.
 RNNPB_DATA := outputs/demo/datasets/constrained
 RNNPB_OUT := outputs/rnnpb
 RNNPB_STEPS ?= 2200
