@@ -4,8 +4,8 @@ Target: the full run (400 autoencoder + 1800 RNN updates) in at most 12 minutes 
 A short run of each stage (``--ae-updates`` autoencoder, then ``--rnn-updates`` RNN updates) with the
 command of the experiment's ``rnnpb`` cells (results/paper/experiment.toml, what ``make rnnpb`` runs) is
 timed from lerobot-train's own per-update figures (``updt_s`` + ``data_s``, averaged over each logged
-block of 10 updates, a stage's first block left out as its warm-up) and scaled to the full schedule, the
-start-up (process start to the first update, measured) added. Reference, in the same run: the same
+block of 10 updates, a stage's first block left out as its warm-up) and scaled to the full schedule; the
+run's time outside its updates (start-up, the final checkpoint, exit), measured, is added. Reference, in the same run: the same
 short run with ``OMP_NUM_THREADS=1`` alone, lerobot-train's memory allocation left at its defaults,
 against the project's ``TRAINING_ENV``; the runs alternate (``--pairs``), and the two checkpoints are
 compared byte for byte.
@@ -47,17 +47,17 @@ LOG_LINE = re.compile(r"step:(\d+) .*updt_s:([\d.]+) data_s:([\d.]+)")
 
 @dataclasses.dataclass
 class StageTimes:
-    """One short run: seconds per update of each stage, start-up seconds, and the checkpoint's digest."""
+    """One short run: seconds per update of each stage, seconds outside the updates, the checkpoint's digest."""
 
     autoencoder_s: float
     rnn_s: float
-    startup_s: float
+    overhead_s: float
     checkpoint: str
 
     def full_run_min(self, total_updates: int) -> float:
         rnn_updates = total_updates - FULL_AUTOENCODER_UPDATES
         return (
-            self.startup_s + FULL_AUTOENCODER_UPDATES * self.autoencoder_s + rnn_updates * self.rnn_s
+            self.overhead_s + FULL_AUTOENCODER_UPDATES * self.autoencoder_s + rnn_updates * self.rnn_s
         ) / 60
 
 
@@ -77,7 +77,7 @@ def short_run(command: list[str], env: dict[str, str], ae_updates: int, output_d
     return StageTimes(
         autoencoder_s=statistics.mean(autoencoder),
         rnn_s=statistics.mean(rnn),
-        startup_s=wall_s - LOG_EVERY * sum(blocks.values()),
+        overhead_s=wall_s - LOG_EVERY * sum(blocks.values()),
         checkpoint=hashlib.sha256(model.read_bytes()).hexdigest()[:12],
     )
 
@@ -128,7 +128,7 @@ def main() -> None:
                 runs[name].append(times)
                 print(
                     f"{name}: autoencoder {times.autoencoder_s:.2f} s/update, RNN {times.rnn_s:.2f} s/update, "
-                    f"start-up {times.startup_s:.0f} s -> {times.full_run_min(full_steps):.1f} min",
+                    f"outside the updates {times.overhead_s:.0f} s -> {times.full_run_min(full_steps):.1f} min",
                     flush=True,
                 )
     estimate = {
