@@ -8,7 +8,8 @@ STAMP := $(VENV)/.installed
 RUN_ENV := MUJOCO_GL=egl HF_HUB_OFFLINE=1
 # lerobot-train's environment, lerobot_fls/constants.py's TRAINING_ENV (one torch thread; large tensors' memory
 # kept between updates): read from the installed package when a recipe runs
-TRAIN_ENV = $(shell $(VENV)/bin/python -c 'from lerobot_fls.constants import TRAINING_ENV as e; print(*(f"{k}={v}" for k, v in e.items()))')
+TRAIN_ENV = $(or $(shell $(VENV)/bin/python -c 'from lerobot_fls.constants import TRAINING_ENV as e; print(*(f"{k}={v}" for k, v in e.items()))'),\
+  $(error could not read TRAINING_ENV from lerobot_fls.constants with $(VENV)/bin/python: run make setup))
 
 # The first candidate that actually runs as Python 3.12 (a pyenv shim may exist and still fail).
 is_python312 = $(if $(1),$(shell $(1) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' >/dev/null 2>&1 && echo $(1)))
