@@ -97,8 +97,11 @@ def main() -> None:
     parser.add_argument("--rnn-updates", type=int, default=60)
     parser.add_argument("--pairs", type=int, default=1, help="reference/TRAINING_ENV runs, alternating")
     args = parser.parse_args()
-    if args.ae_updates <= LOG_EVERY or args.rnn_updates <= LOG_EVERY:
-        parser.error(f"--ae-updates and --rnn-updates must exceed the warm-up block of {LOG_EVERY} updates")
+    if any(n < 2 * LOG_EVERY or n % LOG_EVERY for n in (args.ae_updates, args.rnn_updates)):
+        parser.error(
+            f"--ae-updates and --rnn-updates must be multiples of {LOG_EVERY} and at least {2 * LOG_EVERY}: "
+            f"lerobot-train logs every {LOG_EVERY} updates, and each stage needs a warm-up block and a timed one"
+        )
     spec = load_spec(SPEC)
     cell = next(c for c in spec.cells if c.policy.name == "rnnpb" and c.dataset == "constrained")
     full_steps = cell.policy.steps
