@@ -33,6 +33,11 @@ LEFT_LINK_BITS = (2, 4)  # (contype, conaffinity)
 RIGHT_LINK_BITS = (4, 2)
 
 
+def is_support(contact_name: str) -> bool:
+    """Whether a contact name (as ``FLSPhysics.ring_contacts`` reports it) is the board or a peg."""
+    return contact_name == "board" or contact_name.startswith("peg")
+
+
 def asset_path(name: str) -> str:
     return str(Path(__file__).parent / "assets" / name)
 
@@ -231,9 +236,9 @@ class FLSPhysics:
         # peg (the lookup of the contact-force scan, run every 10 ms).
         is_jaw = np.zeros(m.ngeom, dtype=bool)
         is_jaw[list(set().union(*self.jaw_geoms.values()))] = True
-        is_support = np.array([name == "board" or name.startswith("peg") for name in self.contact_names])
+        supports = np.array([is_support(name) for name in self.contact_names])
         self.is_jaw_support_pair = (is_jaw[:, None] | is_jaw[None, :]) & (
-            is_support[:, None] | is_support[None, :]
+            supports[:, None] | supports[None, :]
         )
         self.link_geoms = {
             s: frozenset(

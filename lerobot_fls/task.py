@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lerobot_fls.layout import BoardLayout
-from lerobot_fls.physics import FLSPhysics
+from lerobot_fls.physics import FLSPhysics, is_support
 
 LIFTED, HANDED_OVER, PLACED = 1, 2, 3
 STAGE_NAMES = {0: "start", LIFTED: "lifted", HANDED_OVER: "handed_over", PLACED: "placed"}
@@ -38,10 +38,6 @@ def _touches_jaw(contacts: set[str], side: str) -> bool:
     return bool({f"{side}_jaw_a", f"{side}_jaw_b"} & contacts)
 
 
-def _touches_board_or_peg(contacts: set[str]) -> bool:
-    return any(name == "board" or name.startswith("peg") for name in contacts)
-
-
 @dataclass
 class StageTracker:
     """Tracks the highest stage reached in an episode. All distances in metres."""
@@ -57,7 +53,7 @@ class StageTracker:
     def update(self, physics: FLSPhysics) -> int:
         """Advance the stage from the current physical state and return it."""
         contacts = physics.ring_contacts()
-        free = not _touches_board_or_peg(contacts)
+        free = not any(is_support(name) for name in contacts)
         if self.stage == 0:
             clear = physics.ring_bottom_z_m() > self.layout.peg.height_m + self.clear_margin_m
             if free and clear and _holds(contacts, "right") and not _touches_jaw(contacts, "left"):
